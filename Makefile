@@ -1,0 +1,27 @@
+# Two entry points, both self-installing (see README):
+#   make course   set up .venv and open the course in JupyterLab
+#   make test     set up .venv and run the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.coursekit-installed
+
+.PHONY: course test install
+
+install: $(STAMP)
+
+# Re-install only when the dependency lists change, so the second run is instant.
+$(STAMP): pyproject.toml Makefile
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	# Pinned on purpose: unpinned, pip would pull a multi-GB CUDA build of torch.
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m ipykernel install --sys-prefix --name coursekit --display-name "Python (coursekit)"
+	touch $(STAMP)
+
+course: $(STAMP)
+	$(BIN)/jupyter lab --notebook-dir=. --ServerApp.root_dir=.
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
