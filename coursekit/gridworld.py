@@ -404,3 +404,8 @@ class GridWorldEnv(gym.Env):
         m = px // 4
         image[r * px + m:(r + 1) * px - m, c * px + m:(c + 1) * px - m] = _COLOURS["agent"]
         return image
+
+
+# ``gymnasium.make("coursekit/GridWorld-v0", world=robot_in_a_room())`` works after importing us.
+if "coursekit/GridWorld-v0" not in gym.registry:
+    gym.register(id="coursekit/GridWorld-v0", entry_point="coursekit.gridworld:GridWorldEnv")
