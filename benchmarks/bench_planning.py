@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/bench_planning.py           # the full benchmark (about a minute)
+    .venv/bin/python benchmarks/bench_planning.py           # the full benchmark (about 15 s)
     .venv/bin/python benchmarks/bench_planning.py --quick   # tiny sizes, a smoke test
 
 What it measures
@@ -40,8 +40,8 @@ try:
 except ImportError:  # run from a checkout without an installed package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coursekit.gridworld import FactoredTransitions, GridWorld, robot_in_a_room  # noqa: E402
-from coursekit.mdp import q_values, value_iteration  # noqa: E402
+from coursekit.gridworld import FactoredTransitions, GridWorld, robot_in_a_room
+from coursekit.mdp import NotConvergingError, bellman_backup, value_iteration
 
 GAMMA = 0.99
 TOL = 1e-8
@@ -74,7 +74,7 @@ def random_layout(n_rows: int, n_cols: int, wall_fraction: float = 0.10, seed: i
         grid[start], grid[goal] = "S", "+"
         others = [i for i in range(n_rows * n_cols)
                   if divmod(i, n_cols) not in (start, goal)]
-        n_walls = int(round(wall_fraction * n_rows * n_cols))
+        n_walls = round(wall_fraction * n_rows * n_cols)
         chosen = rng.choice(others, size=n_walls + 1, replace=False)
         grid[divmod(int(chosen[0]), n_cols)] = "-"
         for i in chosen[1:]:
@@ -155,23 +155,29 @@ def plain_value_iteration(mdp, end_state, gamma=GAMMA, tol=TOL, max_sweeps=None)
                 if best is None or q > best:
                     best = q
             V_new[s] = best
-            change = abs(best - V[s])
-            if change > delta:
-                delta = change
+            delta = max(delta, abs(best - V[s]))  # as aima-python does
         V = V_new
         sweeps += 1
         if delta < tol or (max_sweeps is not None and sweeps >= max_sweeps):
             return [V[s] for s in range(len(V))], sweeps
 
 
-def vectorised_sweeps(world, n_sweeps, gamma=GAMMA):
-    """``n_sweeps`` sweeps of exactly the body of ``value_iteration`` (no stopping test)."""
+def vectorised_backups(world, n_sweeps, gamma=GAMMA):
+    """V after ``n_sweeps`` Bellman backups from V = 0 (the reference for a fixed-sweep check)."""
     V = np.zeros(world.n_states)
     for _ in range(n_sweeps):
-        V_new = q_values(world, V, gamma).max(axis=1)
-        np.abs(V_new - V).max()  # the convergence test value_iteration computes every sweep
-        V = V_new
+        V = bellman_backup(world, V, gamma)
     return V
+
+
+def value_iteration_sweeps(world, n_sweeps, gamma=GAMMA):
+    """Exactly ``n_sweeps`` sweeps of ``coursekit.mdp.value_iteration`` itself: with ``tol=0`` it
+    never stops early, so it runs ``max_iter`` sweeps and then reports that it did not converge."""
+    try:
+        value_iteration(world, gamma=gamma, tol=0.0, max_iter=n_sweeps, keep_history=False)
+    except NotConvergingError:
+        return
+    raise RuntimeError("value_iteration stopped early with tol=0")  # pragma: no cover
 
 
 # ----------------------------------------------------------------------------------------------
@@ -250,20 +256,21 @@ def bench_size(size, plain_fixed_sweeps=None, plain_budget=3.0, vec_budget=1.0):
         (V_plain, plain_sweeps), plain_best, _, _ = timed(
             lambda: plain_value_iteration(mdp, end, max_sweeps=plain_fixed_sweeps),
             min_repeats=1, max_repeats=3, budget=plain_budget)
-        V_ref = vectorised_sweeps(world, plain_sweeps)  # as many vectorised backups
+        V_ref = vectorised_backups(world, plain_sweeps)  # as many vectorised backups
     max_diff = float(np.max(np.abs(np.asarray(V_plain) - V_ref)))
     return world, Row(size, world.n_states, result.iterations, vec_best, vec_median, vec_runs,
                       plain_sweeps, plain_best, plain_fixed_sweeps is None, max_diff)
 
 
-def scaling(sizes, n_sweeps):
-    """Time ``n_sweeps`` vectorised sweeps per grid; returns [(size, S, seconds per sweep)]."""
+def scaling(sizes, n_sweeps, budget=1.5):
+    """Time ``n_sweeps`` sweeps of value_iteration per grid, best of at least 5 runs (more until
+    ``budget`` seconds); returns [(size, S, seconds per sweep)]."""
     out = []
     for size in sizes:
         world = make_world(size)
-        vectorised_sweeps(world, 3)  # warm up
-        _, best, _, _ = timed(lambda: vectorised_sweeps(world, n_sweeps), min_repeats=3,
-                              max_repeats=20, budget=1.0)
+        value_iteration_sweeps(world, 3)  # warm up
+        _, best, _, _ = timed(lambda world=world: value_iteration_sweeps(world, n_sweeps),
+                              min_repeats=5, max_repeats=50, budget=budget)
         out.append((size, world.n_states, best / n_sweeps))
     return out
 
@@ -301,6 +308,13 @@ def print_table(rows):
           f"V's (must be < {AGREE_TOL:g}).")
 
 
+def _fmt_bytes(n):
+    for unit, size in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.2f} {unit}"
+    return f"{n:.0f} B"
+
+
 def print_storage(world):
     P = world.transitions
     S, A = world.n_states, world.n_actions
@@ -314,23 +328,22 @@ def print_storage(world):
               "action)")
         print("  P @ V = weights @ V_end[moves].T: four gathers and a (4,4)@(4,S) product, so "
               "time and memory are linear in S")
-        print(f"  memory: {compact / 1e6:.2f} MB, against {A * S * S * 8 / 1e9:.2f} GB for a "
+        print(f"  memory: {_fmt_bytes(compact)}, against {_fmt_bytes(A * S * S * 8)} for a "
               f"dense (A, S, S) = ({A}, {S}, {S}) float64 tensor")
 
 
-def print_scaling(scale, vi_rows):
-    print("Linear scaling (vectorised sweeps, best of several runs):")
+def print_scaling(scale, vi_rows, n_sweeps):
+    print(f"Linear scaling: value_iteration run for exactly {n_sweeps} sweeps (tol=0, "
+          f"max_iter={n_sweeps}), best of several runs")
     vi = {r.grid: r for r in vi_rows}
-    header = f"{'grid':>8} {'states':>7} {'us/sweep':>9} {'us/sweep/1000 states':>21} " \
-             f"{'(from value_iteration)':>23}"
+    header = (f"{'grid':>8} {'states':>7} {'us/sweep':>9} {'us/sweep/1000 states':>21} "
+              f"{'same, from the converged run':>29}")
     print(header)
     print("-" * len(header))
     for size, S, per_sweep in scale:
-        from_vi = ""
-        if size in vi:
-            from_vi = f"{vi[size].vec_per_sweep * 1e6 / (S / 1000):.1f}"
+        from_vi = f"{vi[size].vec_per_sweep * 1e6 / (S / 1000):.1f}" if size in vi else "-"
         print(f"{size:>8} {S:>7} {per_sweep * 1e6:>9.1f} {per_sweep * 1e6 / (S / 1000):>21.1f} "
-              f"{from_vi:>23}")
+              f"{from_vi:>29}")
 
 
 def print_targets(rows):
@@ -361,11 +374,11 @@ def main(argv=None) -> int:
     if args.quick:
         plan = [("4x3", None), ("6x6", None), ("10x10", 5)]
         scale_sizes, scale_sweeps = ["10x10", "20x20", "30x30"], 20
-        budgets = dict(plain_budget=0.2, vec_budget=0.1)
+        budgets = {"plain_budget": 0.2, "vec_budget": 0.1}
     else:
         plan = [("4x3", None), ("30x30", None), ("100x100", 20)]
-        scale_sizes, scale_sweeps = ["30x30", "100x100", "300x300"], 200
-        budgets = dict(plain_budget=3.0, vec_budget=1.0)
+        scale_sizes, scale_sweeps = ["30x30", "100x100", "300x300"], 50
+        budgets = {"plain_budget": 3.0, "vec_budget": 1.0}
 
     print(f"Value iteration benchmark: gamma={GAMMA}, tol={TOL:g}, step reward {STEP_REWARD}, "
           f"noise {NOISE}, layout seed {SEED}{' (--quick)' if args.quick else ''}")
@@ -379,8 +392,8 @@ def main(argv=None) -> int:
     print()
     print_storage(world)
     print()
-    scale = scaling(scale_sizes, scale_sweeps)
-    print_scaling(scale, rows)
+    scale = scaling(scale_sizes, scale_sweeps, budget=0.2 if args.quick else 1.5)
+    print_scaling(scale, rows, scale_sweeps)
     print()
     print_targets(rows)
     return 0 if all(r.agree for r in rows) else 1

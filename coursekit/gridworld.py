@@ -36,7 +36,7 @@ from coursekit.mdp import SuccessorTransitions, TabularMDP
 __all__ = [
     "ACTIONS", "ARROWS", "UP", "RIGHT", "DOWN", "LEFT",
     "GridWorld", "GridWorldEnv",
-    "robot_in_a_room", "bridge_grid", "discount_grid", "cliff_grid", "cliff_walking", "frozen_lake",
+    "random_gridworld", "robot_in_a_room", "bridge_grid", "discount_grid", "cliff_grid", "cliff_walking", "frozen_lake",
 ]
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -305,6 +305,33 @@ def frozen_lake(map_name: str = "4x4", slippery: bool = True) -> GridWorld:
     rows = [row.replace("F", ".") for row in _FROZEN_LAKES[map_name]]
     return GridWorld(rows, step_reward=0.0, noise=2 / 3 if slippery else 0.0,
                      terminals={"H": 0.0, "G": 1.0}, exit_action=False)
+
+
+def random_gridworld(rng: np.random.Generator | int, shape=(4, 5), wall_fraction: float = 0.15,
+                     n_terminals: int = 2, step_reward=None, noise=None) -> GridWorld:
+    """A random grid world, for hidden checks and benchmarks (reproducible from ``rng``).
+
+    Walls cover about ``wall_fraction`` of the cells; ``n_terminals`` terminals ('+' pays a
+    reward in [0.5, 2], the others '-' in [-2, -0.5]); step reward and noise are drawn at random
+    unless given.
+    """
+    rng = np.random.default_rng(rng)
+    rows, cols = shape
+    if rows * cols < n_terminals + 1:
+        raise ValueError(f"a {rows}x{cols} grid has no room for {n_terminals} terminals and a start")
+    grid = np.where(rng.random(shape) < wall_fraction, "#", ".")
+    cells = rng.permutation(rows * cols)[: n_terminals + 1]
+    grid.flat[cells[0]] = "S"
+    marks = [chr(ord("a") + i) for i in range(n_terminals)]
+    rewards = {}
+    for mark, cell in zip(marks, cells[1:]):
+        grid.flat[cell] = mark
+        rewards[mark] = float(np.round(rng.uniform(0.5, 2.0) * (1 if mark == "a" else -1), 3))
+    return GridWorld(["".join(row) for row in grid],
+                     step_reward=float(np.round(rng.uniform(-0.5, 0.0), 3)) if step_reward is None
+                     else step_reward,
+                     noise=float(np.round(rng.uniform(0.0, 0.4), 3)) if noise is None else noise,
+                     terminals=rewards)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -1,0 +1,363 @@
+"""Checks for graded lab questions: instant feedback for students, the same checks for the grader.
+
+A lab module (for example :mod:`coursekit.labs.lab1`) declares its questions::
+
+    lab = Lab("lab1_mdp")
+
+    @lab.question("q1", name="q_from_values", points=2, forbid=["coursekit.mdp.q_values"])
+    def q1(world, V, gamma):                  # the reference answer
+        return mdp.q_values(world, V, gamma)
+
+    @q1.public_cases
+    def _():                                  # cases a student sees and runs with check()
+        return [Case(robot_in_a_room(), np.zeros(11), 1.0)]
+
+    check = lab.check                          # students call check("q1", q_from_values)
+
+Hidden cases live in instructor-only cells of the solution notebook (``@lab.hidden_cases("q1")``)
+and draw fresh inputs from the grader's random generator, so knowing them does not reveal the
+answers.
+
+Everything that crosses the boundary between a student's kernel and the grader is *plain
+data* (:func:`encode` / :func:`decode`): numbers, strings, lists, dicts and numpy arrays, plus
+grid worlds described by their layout. The grader compares that data with the reference in its
+own process, so no object a student returns (say one whose ``__eq__`` is always true) is ever
+trusted.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import sys
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["Lab", "Question", "Case", "Outcome", "encode", "decode", "compare", "EncodeError"]
+
+_PACKAGE_DIR = str(Path(__file__).resolve().parent)
+
+
+# ----------------------------------------------------------------------------------------------
+# Plain data
+# ----------------------------------------------------------------------------------------------
+class EncodeError(TypeError):
+    """A value cannot be turned into plain data."""
+
+
+def encode(value: Any, _depth: int = 0) -> Any:
+    """Turn a value into JSON-able plain data; refuse anything else with a clear message."""
+    from coursekit.gridworld import GridWorld
+
+    if _depth > 20:
+        raise EncodeError("the value is nested too deeply")
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else {"__float__": repr(v)}
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "biuf":
+            raise EncodeError(f"an array of dtype {value.dtype}; expected numbers")
+        if value.size > 5_000_000:
+            raise EncodeError(f"an array of {value.size} numbers, too large")
+        flat = [encode(v) for v in value.ravel().tolist()]
+        return {"__ndarray__": flat, "dtype": value.dtype.str, "shape": list(value.shape)}
+    if isinstance(value, (list, tuple)):
+        items = [encode(v, _depth + 1) for v in value]
+        return items if isinstance(value, list) else {"__tuple__": items}
+    if isinstance(value, dict):
+        if not all(isinstance(k, str) for k in value):
+            raise EncodeError("a dict with non-string keys")
+        return {"__dict__": {k: encode(v, _depth + 1) for k, v in value.items()}}
+    if type(value) is GridWorld:
+        return {"__gridworld__": {
+            "layout": value.layout, "step_reward": value.step_reward, "noise": value.noise,
+            "terminals": value.terminal_rewards, "exit_action": value.exit_action,
+        }}
+    raise EncodeError(f"a {type(value).__module__}.{type(value).__qualname__} object")
+
+
+def decode(data: Any) -> Any:
+    """The inverse of :func:`encode`."""
+    if isinstance(data, list):
+        return [decode(v) for v in data]
+    if not isinstance(data, dict):
+        return data
+    if "__ndarray__" in data:
+        flat = [decode(v) for v in data["__ndarray__"]]
+        return np.array(flat, dtype=np.dtype(data["dtype"])).reshape(data["shape"])
+    if "__float__" in data:
+        return float(data["__float__"])
+    if "__tuple__" in data:
+        return tuple(decode(v) for v in data["__tuple__"])
+    if "__dict__" in data:
+        return {k: decode(v) for k, v in data["__dict__"].items()}
+    if "__gridworld__" in data:
+        from coursekit.gridworld import GridWorld
+
+        return GridWorld(**data["__gridworld__"])
+    raise ValueError(f"not plain data: {sorted(data)}")
+
+
+# ----------------------------------------------------------------------------------------------
+# Comparing a student's answer with the reference
+# ----------------------------------------------------------------------------------------------
+def _describe(value) -> str:
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    return f"a {type(value).__name__}"
+
+
+def compare(expected, got, atol: float = 1e-6, where: Callable[[tuple], str] | None = None):
+    """``None`` if ``got`` matches ``expected``, else a message saying what differs.
+
+    Arrays are compared by shape, kind (integer vs float) and values within ``atol``; ``where``
+    turns an array index into words (e.g. "state 3 (row 0, col 3)").
+    """
+    if isinstance(expected, np.ndarray):
+        try:
+            got_arr = np.asarray(got)
+        except Exception:  # noqa: BLE001 - anything a student returns
+            return f"expected an array of shape {expected.shape}, got {_describe(got)}"
+        if got_arr.dtype.kind not in "biuf":
+            return f"expected an array of numbers with shape {expected.shape}, got {_describe(got)}"
+        if got_arr.shape != expected.shape:
+            return f"expected shape {expected.shape}, got shape {got_arr.shape}"
+        if expected.dtype.kind in "iu" and got_arr.dtype.kind == "f":
+            if not np.all(got_arr == np.round(got_arr)):
+                return f"expected integers (dtype {expected.dtype}), got floats that are not whole"
+        if not np.isfinite(got_arr).all():
+            return "the answer contains NaN or infinite values"
+        diff = np.abs(got_arr.astype(np.float64) - expected.astype(np.float64))
+        if diff.size and diff.max() > atol:
+            index = np.unravel_index(int(np.argmax(diff)), diff.shape)
+            at = where(index) if where else f"index {tuple(int(i) for i in index)}"
+            n_bad = int((diff > atol).sum())
+            return (f"value at {at}: expected {expected[index]:.6g}, got {got_arr[index]:.6g} "
+                    f"({n_bad} of {diff.size} entries differ by more than {atol:g})")
+        return None
+    if isinstance(expected, (float, int)) and not isinstance(expected, bool):
+        if not isinstance(got, (int, float, np.integer, np.floating)) or isinstance(got, bool):
+            return f"expected a number, got {_describe(got)}"
+        return None if abs(float(got) - expected) <= atol else f"expected {expected:.6g}, got {float(got):.6g}"
+    if isinstance(expected, (tuple, list)):
+        if not isinstance(got, (tuple, list)) or len(got) != len(expected):
+            return f"expected {len(expected)} values, got {_describe(got)}"
+        for i, (e, g) in enumerate(zip(expected, got)):
+            message = compare(e, g, atol, where)
+            if message:
+                return f"item {i}: {message}"
+        return None
+    return None if type(got) is type(expected) and got == expected else \
+        f"expected {expected!r}, got {got!r}"
+
+
+# ----------------------------------------------------------------------------------------------
+# Questions
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Case:
+    """One input to a question: positional and keyword arguments plus a short description."""
+
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    description: str = ""
+
+    def __init__(self, *args, description: str = "", **kwargs):
+        self.args, self.kwargs, self.description = args, kwargs, description
+
+    def to_data(self) -> dict:
+        return {"args": encode(list(self.args)), "kwargs": encode(self.kwargs),
+                "description": self.description}
+
+    @classmethod
+    def from_data(cls, data: dict) -> "Case":
+        return cls(*decode(data["args"]), description=data["description"],
+                   **decode(data["kwargs"]))
+
+
+@dataclass
+class Outcome:
+    """The result of one case: passed or not, and a message a student may read."""
+
+    passed: bool
+    message: str
+    description: str = ""
+
+
+class Question:
+    """A graded question: the student's object ``name`` is compared with ``reference``.
+
+    ``kind="function"``: the student writes a function; each case calls it with the case's
+    arguments. ``kind="value"``: the student assigns a value (an analysis answer); ``reference``
+    then takes the student's value and returns ``None`` if it is right, else a message.
+    ``judge(case, expected, got)`` can replace the default comparison, returning ``None`` or a
+    message. ``forbid`` lists coursekit functions the answer must not call (dotted names).
+    ``partial``: points in proportion to the cases passed, else all or nothing.
+    """
+
+    def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
+                 partial=True, judge=None, where=None, title=""):
+        if kind not in ("function", "value"):
+            raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
+        self.id, self.name, self.points, self.reference = qid, name, float(points), reference
+        self.kind, self.forbid, self.atol, self.partial = kind, list(forbid), atol, partial
+        self.judge, self.where, self.title = judge, where, title
+        self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
+        self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
+
+    def public_cases(self, fn: Callable[[], list[Case]]):
+        """Decorator: the function returning this question's public cases."""
+        self._public = fn
+        return fn
+
+    def cases(self, rng: np.random.Generator | None = None) -> list[Case]:
+        """Public cases, then (given a generator) the hidden ones."""
+        cases = list(self._public())
+        if rng is not None:
+            for make in self.hidden:
+                cases.extend(make(rng))
+        return cases
+
+    def judge_answer(self, case: Case, got) -> Outcome:
+        """Compare a (decoded, plain-data) answer with the reference, in the grader's process."""
+        if self.kind == "value":
+            message = self.reference(got)
+        else:
+            expected = self.reference(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
+            if self.judge is not None:
+                message = self.judge(case, expected, got)
+            else:
+                where = self.where(case) if self.where else None
+                message = compare(expected, got, self.atol, where)
+        return Outcome(message is None, message or "passed", case.description)
+
+    def score(self, outcomes: list[Outcome]) -> float:
+        if not outcomes:
+            return 0.0
+        passed = sum(o.passed for o in outcomes)
+        if self.partial:
+            return round(self.points * passed / len(outcomes), 4)
+        return self.points if passed == len(outcomes) else 0.0
+
+
+class Lab:
+    """The questions of one lab, in order, and the student-facing :meth:`check`."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.questions: dict[str, Question] = {}
+
+    def question(self, qid: str, name: str, points: float, **options):
+        """Decorator registering the reference answer of question ``qid``."""
+        def register(reference):
+            q = Question(qid, name, points, reference, **options)
+            self.questions[qid] = q
+            return q
+        return register
+
+    def hidden_cases(self, qid: str):
+        """Decorator for instructor-only case generators ``fn(rng) -> list[Case]``."""
+        def register(fn):
+            self[qid].hidden.append(fn)
+            return fn
+        return register
+
+    def __getitem__(self, qid: str) -> Question:
+        if qid not in self.questions:
+            raise KeyError(f"{self.name} has no question {qid!r}; its questions are "
+                           f"{', '.join(self.questions)}")
+        return self.questions[qid]
+
+    @property
+    def max_points(self) -> float:
+        return sum(q.points for q in self.questions.values())
+
+    # -- students ------------------------------------------------------------------------------
+    def check(self, qid: str, answer=None, *, quiet: bool = False) -> "CheckReport":
+        """Run the public checks of question ``qid`` on ``answer`` and print what happened.
+
+        ``answer`` is the student's function (or, for analysis questions, their value). Never
+        raises: a problem in the student's code is reported as a failed case with the part of
+        the traceback that is theirs.
+        """
+        q = self[qid]
+        outcomes = []
+        for case in q.cases():
+            outcomes.append(_run_public_case(q, case, answer))
+            if outcomes[-1].message.startswith("not implemented"):
+                break
+        report = CheckReport(q, outcomes)
+        if not quiet:
+            print(report)
+        return report
+
+
+@dataclass
+class CheckReport:
+    question: Question
+    outcomes: list[Outcome]
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.outcomes) and all(o.passed for o in self.outcomes)
+
+    def __str__(self):
+        q = self.question
+        n = sum(o.passed for o in self.outcomes)
+        head = f"{q.id} ({q.name}, {q.points:g} points): {n}/{len(self.outcomes)} checks passed"
+        lines = [head]
+        for o in self.outcomes:
+            mark = "PASS" if o.passed else "FAIL"
+            lines.append(f"  [{mark}] {o.description}" + ("" if o.passed else f"\n         {o.message}"))
+        if self.passed:
+            lines.append("  All public checks pass. (The grader also runs hidden checks.)")
+        return "\n".join(lines)
+
+    def __bool__(self):
+        return self.passed
+
+
+def student_traceback(exc: BaseException) -> str:
+    """The traceback of an exception with coursekit's own frames left out."""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if not f.filename.startswith(_PACKAGE_DIR)]
+    text = "".join(traceback.format_list(frames[-3:]))
+    return f"{text}{type(exc).__name__}: {exc}".strip()
+
+
+def _run_public_case(q: Question, case: Case, answer) -> Outcome:
+    if answer is None:
+        return Outcome(False, f"no answer given: call check({q.id!r}, {q.name})", case.description)
+    try:
+        if q.kind == "value":
+            got = answer
+        else:
+            if not callable(answer):
+                return Outcome(False, f"expected a function, got {type(answer).__name__}",
+                               case.description)
+            got = answer(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
+        got = decode(encode(got))  # exactly what the grader will see
+    except NotImplementedError:
+        return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "
+                       f"cell that defines {q.name} with your code", case.description)
+    except EncodeError as exc:
+        return Outcome(False, f"{q.name} returned {exc}; expected numbers or numpy arrays",
+                       case.description)
+    except Exception as exc:  # noqa: BLE001 - the student's error, reported not raised
+        return Outcome(False, "your code raised an error:\n" + student_traceback(exc),
+                       case.description)
+    try:
+        return q.judge_answer(case, got)
+    except Exception as exc:  # noqa: BLE001 - e.g. an answer of a shape the judge cannot use
+        return Outcome(False, f"the answer could not be checked: {type(exc).__name__}: {exc}",
+                       case.description)

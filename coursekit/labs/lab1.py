@@ -1,0 +1,234 @@
+"""Lab 1, MDPs and value iteration: reference answers and public checks.
+
+Students import ``check`` from here (``check("q1", q_from_values)``). The grader uses the same
+questions plus the hidden cases of the solution notebook.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coursekit import mdp
+from coursekit.checking import Case, Lab
+from coursekit.gridworld import (
+    _DELTAS, bridge_grid, discount_grid, frozen_lake, random_gridworld, robot_in_a_room,
+)
+
+lab = Lab("lab1_mdp")
+check = lab.check
+
+PLANNING = ["coursekit.mdp.q_values", "coursekit.mdp.bellman_backup",
+            "coursekit.mdp.value_iteration", "coursekit.mdp.policy_evaluation",
+            "coursekit.mdp.policy_iteration", "coursekit.mdp.greedy_policy"]
+
+
+def _state_words(world):
+    def where(index):
+        s = int(index[0])
+        row, col = world.cell(s)
+        text = f"state {s} (row {row}, col {col})"
+        return text + (f", action {world.action_names[index[1]]}" if len(index) > 1 else "")
+    return where
+
+
+def _world_of(case):
+    return _state_words(case.args[0]) if case.args and hasattr(case.args[0], "cell") else None
+
+
+# -- q1: one Bellman backup ----------------------------------------------------------------------
+@lab.question("q1", name="q_from_values", points=2, forbid=PLANNING, where=_world_of,
+              title="Q-values from state values (one Bellman backup)")
+def q1(world, V, gamma):
+    return mdp.q_values(world, V, gamma)
+
+
+@q1.public_cases
+def _():
+    room = robot_in_a_room()
+    V = np.linspace(-1, 1, room.n_states)
+    return [
+        Case(room, np.zeros(room.n_states), 1.0, description="4x3 world, V = 0, gamma = 1"),
+        Case(room, V, 0.9, description="4x3 world, V from -1 to 1, gamma = 0.9"),
+        Case(discount_grid(), np.ones(discount_grid().n_states), 0.5,
+             description="discount grid, V = 1, gamma = 0.5"),
+    ]
+
+
+# -- q2: value iteration ---------------------------------------------------------------------------
+@lab.question("q2", name="value_iteration", points=3, forbid=PLANNING, atol=1e-4, where=_world_of,
+              title="Value iteration")
+def q2(world, gamma, tol=1e-8):
+    return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).V
+
+
+@q2.public_cases
+def _():
+    return [
+        Case(robot_in_a_room(), 1.0, description="4x3 world, gamma = 1 (AIMA Figure 17.3)"),
+        Case(robot_in_a_room(step_reward=-0.1), 0.9, description="4x3 world, r = -0.1, gamma = 0.9"),
+        Case(frozen_lake("4x4"), 0.99, description="FrozenLake 4x4, gamma = 0.99"),
+    ]
+
+
+# -- q3: greedy policy -----------------------------------------------------------------------------
+@lab.question("q3", name="greedy_policy", points=1, forbid=PLANNING, atol=0,
+              title="The greedy policy of Q")
+def q3(Q):
+    return mdp.greedy_policy(Q)
+
+
+@q3.public_cases
+def _():
+    rng = np.random.default_rng(1)
+    return [Case(np.array([[0.0, 1.0, 0.5, -1.0], [2.0, 0.0, 0.0, 0.0]]),
+                 description="a 2-state Q table"),
+            Case(rng.normal(size=(11, 4)), description="a random 11x4 Q table")]
+
+
+# -- q4: policy evaluation -------------------------------------------------------------------------
+@lab.question("q4", name="policy_evaluation", points=2, forbid=PLANNING, where=_world_of,
+              title="Exact policy evaluation")
+def q4(world, policy, gamma):
+    return mdp.policy_evaluation(world, policy, gamma)
+
+
+@q4.public_cases
+def _():
+    room = robot_in_a_room()
+    best = mdp.value_iteration(room, 1.0).policy
+    return [Case(room, best, 1.0, description="4x3 world, the optimal policy, gamma = 1"),
+            Case(room, np.full(room.n_states, 3), 0.9, description="4x3 world, always left, gamma = 0.9")]
+
+
+# -- q5: policy iteration --------------------------------------------------------------------------
+def _policy_is_optimal(case, expected_policy, got):
+    world, gamma = case.args[0], case.args[1]
+    got = np.asarray(got)
+    if got.shape != (world.n_states,) or got.dtype.kind not in "iu":
+        return f"expected an integer array of shape ({world.n_states},), got shape {got.shape} " \
+               f"and dtype {got.dtype}"
+    if got.min() < 0 or got.max() >= world.n_actions:
+        return f"actions must lie in 0..{world.n_actions - 1}"
+    optimal = mdp.policy_evaluation(world, expected_policy, gamma)
+    try:
+        value = mdp.policy_evaluation(world, got, gamma)
+    except mdp.NotConvergingError:
+        return "your policy never reaches a terminal from some state"
+    worst = int(np.argmax(optimal - value))
+    if optimal[worst] - value[worst] > 1e-6:
+        row, col = world.cell(worst)
+        return (f"not optimal: at state {worst} (row {row}, col {col}) your policy is worth "
+                f"{value[worst]:.4f}, the optimal value is {optimal[worst]:.4f}")
+    return None
+
+
+@lab.question("q5", name="policy_iteration", points=2, forbid=PLANNING, judge=_policy_is_optimal,
+              title="Policy iteration")
+def q5(world, gamma):
+    return mdp.policy_iteration(world, gamma).policy
+
+
+@q5.public_cases
+def _():
+    return [Case(robot_in_a_room(), 0.99, description="4x3 world, gamma = 0.99"),
+            Case(discount_grid(), 0.9, description="discount grid, gamma = 0.9")]
+
+
+# -- q6, q7: analysis (Berkeley CS188 Project 3 style) ---------------------------------------------
+NOT_POSSIBLE = "NOT POSSIBLE"
+
+
+def follow_policy(world, policy, max_steps: int = 100):
+    """The cells visited from the start when every move goes where the policy intends (no slips).
+
+    Returns ``(path, end)`` where ``end`` is the terminal character reached, or ``None`` if the
+    agent is still walking after ``max_steps`` moves.
+    """
+    s, path = world.start, [world.cell(world.start)]
+    for _ in range(max_steps):
+        if world.terminal[s]:
+            return path, world.char(s)
+        row, col = np.add(world.cell(s), _DELTAS[policy[s]])
+        if 0 <= row < world.shape[0] and 0 <= col < world.shape[1] and not world.walls[row, col]:
+            s = world.state_index(int(row), int(col))
+        path.append(world.cell(s))
+    return path, None
+
+
+def _parameters(answer, names):
+    if isinstance(answer, str):
+        return answer
+    if not isinstance(answer, (tuple, list)) or len(answer) != len(names) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in answer):
+        return f"expected a tuple ({', '.join(names)}) of numbers or the string {NOT_POSSIBLE!r}"
+    return tuple(float(x) for x in answer)
+
+
+def _discount_grid_judge(target_exit, risky, possible=True):
+    """Judge an answer (discount, noise, step_reward) for the discount grid."""
+    def judge(answer):
+        params = _parameters(answer, ["discount", "noise", "step_reward"])
+        if isinstance(params, str) and params != NOT_POSSIBLE:
+            return params if not params.startswith("expected") else params
+        if params == NOT_POSSIBLE:
+            return None if not possible else "it is possible: find discount, noise and step reward"
+        gamma, noise, step = params
+        if not (0 <= gamma < 1 and 0 <= noise <= 1):
+            return "need 0 <= discount < 1 and 0 <= noise <= 1"
+        world = discount_grid(step_reward=step, noise=noise)
+        policy = mdp.value_iteration(world, gamma, tol=1e-10, keep_history=False).policy
+        path, end = follow_policy(world, policy)
+        took_risk = any(row == 3 and col > 0 for row, col in path)
+        what = {"a": "the close exit (+1)", "b": "the distant exit (+10)", "x": "the cliff",
+                None: "no exit (it keeps walking)"}[end]
+        if end != target_exit or (target_exit is not None and took_risk != risky):
+            route = "along the cliff" if took_risk else "the safe way round"
+            return f"with these settings the agent goes to {what}, " + (
+                route if end in ("a", "b") else "") + f" (path {path[:8]}...)"
+        return None
+    return judge
+
+
+_ANALYSIS = {
+    "q6a": ("answer_6a", "a", True, "prefer the close exit (+1), risking the cliff (-10)"),
+    "q6b": ("answer_6b", "a", False, "prefer the close exit (+1), avoiding the cliff"),
+    "q6c": ("answer_6c", "b", True, "prefer the distant exit (+10), risking the cliff"),
+    "q6d": ("answer_6d", "b", False, "prefer the distant exit (+10), avoiding the cliff"),
+    "q6e": ("answer_6e", None, False, "avoid both exits and the cliff (never end)"),
+}
+for _qid, (_name, _exit, _risky, _title) in _ANALYSIS.items():
+    lab.question(_qid, name=_name, points=1, kind="value", title=_title)(
+        _discount_grid_judge(_exit, _risky))
+
+
+def _bridge_judge(answer):
+    params = _parameters(answer, ["discount", "noise"])
+    if isinstance(params, str):
+        return None if params == NOT_POSSIBLE else params
+    gamma, noise = params
+    if (gamma != 0.9) == (noise != 0.2):
+        return "change exactly one of discount (0.9) and noise (0.2)"
+    if not (0 <= gamma < 1 and 0 <= noise <= 1):
+        return "need 0 <= discount < 1 and 0 <= noise <= 1"
+    world = bridge_grid(noise=noise)
+    policy = mdp.value_iteration(world, gamma, tol=1e-10, keep_history=False).policy
+    path, end = follow_policy(world, policy)
+    return None if end == "b" else "with these settings the agent does not cross the bridge"
+
+
+lab.question("q7", name="answer_bridge", points=1, kind="value",
+             title="Bridge grid: cross the bridge by changing one parameter")(_bridge_judge)
+
+
+def _bridge_discount_only(answer):
+    """With noise 0.2 no discount makes the agent cross: the answer is NOT POSSIBLE."""
+    if answer == NOT_POSSIBLE:
+        return None
+    return "look again: try several discounts with noise 0.2 and see where the agent goes"
+
+
+lab.question("q8", name="answer_bridge_discount", points=1, kind="value",
+             title="Bridge grid: cross the bridge with noise 0.2 by changing only the discount")(
+    _bridge_discount_only)
+
+__all__ = ["lab", "check", "follow_policy", "NOT_POSSIBLE", "random_gridworld"]
