@@ -326,7 +326,7 @@ def print_storage(world):
         print(f"  moves {P.moves.shape} int64 (4 successors per state: up/right/down/left, "
               f"S = episode ends) + weights {P.weights.shape} (chance of each direction per "
               "action)")
-        print("  P @ V = weights @ V_end[moves].T: four gathers and a (4,4)@(4,S) product, so "
+        print("  P @ V = weights @ V_end[moves.T]: four gathers and a (4,4)@(4,S) product, so "
               "time and memory are linear in S")
         print(f"  memory: {_fmt_bytes(compact)}, against {_fmt_bytes(A * S * S * 8)} for a "
               f"dense (A, S, S) = ({A}, {S}, {S}) float64 tensor")

@@ -60,10 +60,11 @@ class FactoredTransitions(SuccessorTransitions):
         A, (S, D) = self.weights.shape[0], self.moves.shape
         super().__init__(np.broadcast_to(self.moves, (A, S, D)),
                          np.broadcast_to(self.weights[:, None, :], (A, S, D)))
+        self._moves_T = np.ascontiguousarray(self.moves.T)  # (D, S): contiguous gathers
 
     def __matmul__(self, V):
         V_end = np.append(np.asarray(V, dtype=np.float64), 0.0)
-        return self.weights @ V_end[self.moves].T  # (A, D) @ (D, S) -> (A, S)
+        return self.weights @ V_end[self._moves_T]  # (A, D) @ (D, S) -> (A, S)
 
 
 def _parse_layout(layout) -> list[str]:
@@ -131,8 +132,9 @@ class GridWorld(TabularMDP):
                     f"terminal keys must be single characters other than {sorted(_RESERVED)}, "
                     f"got {char!r}"
                 )
-            if isinstance(reward, bool) or not isinstance(reward, Real):
-                raise TypeError(f"the reward of terminal {char!r} must be a number, got {reward!r}")
+            if isinstance(reward, bool) or not isinstance(reward, Real) or not np.isfinite(reward):
+                raise TypeError(f"the reward of terminal {char!r} must be a finite number, "
+                                f"got {reward!r}")
         known = _RESERVED | set(terminals)
         for r, row in enumerate(rows):
             for c, char in enumerate(row):
@@ -148,7 +150,7 @@ class GridWorld(TabularMDP):
             raise ValueError(f"layout needs exactly one start cell 'S', found {len(starts)}")
 
         self.layout, self.shape = rows, grid.shape
-        self.noise, self.step_reward = noise, step_reward
+        self.noise, self.step_reward, self.cliff_reward = noise, step_reward, cliff_reward
         self.terminal_rewards = {k: float(v) for k, v in terminals.items()}
         self.walls = grid == "#"
         self.cells = np.argwhere(~self.walls)  # (S, 2) row-major, the state numbering
@@ -229,7 +231,7 @@ class GridWorld(TabularMDP):
         for r, row in enumerate(self.layout):
             out = []
             for c, ch in enumerate(row):
-                if ch == "#" or ch in self.terminal_rewards:
+                if ch in "#C" or ch in self.terminal_rewards:
                     out.append(ch)
                 else:
                     out.append(ARROWS[int(policy[self._index[r, c]])])
@@ -311,9 +313,9 @@ def random_gridworld(rng: np.random.Generator | int, shape=(4, 5), wall_fraction
                      n_terminals: int = 2, step_reward=None, noise=None) -> GridWorld:
     """A random grid world, for hidden checks and benchmarks (reproducible from ``rng``).
 
-    Walls cover about ``wall_fraction`` of the cells; ``n_terminals`` terminals ('+' pays a
-    reward in [0.5, 2], the others '-' in [-2, -0.5]); step reward and noise are drawn at random
-    unless given.
+    Walls cover about ``wall_fraction`` of the cells; ``n_terminals`` terminals marked 'a', 'b',
+    ... ('a' pays a reward in [0.5, 2], the others one in [-2, -0.5]); step reward and noise
+    are drawn at random unless given.
     """
     rng = np.random.default_rng(rng)
     rows, cols = shape

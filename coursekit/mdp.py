@@ -356,9 +356,12 @@ def value_iteration(
     V = np.zeros(mdp.n_states) if V0 is None else np.array(V0, dtype=np.float64)
     history = [V.copy()] if keep_history else []
     V_checkpoint = V.copy()
+    R_T = np.ascontiguousarray(mdp.R.T)  # (A, S), the layout of P @ V: no strided copies
     for it in range(1, max_iter + 1):
-        Q = q_values(mdp, V, gamma)
-        V_new = Q.max(axis=1)
+        Q_T = mdp.transitions @ V  # the backup of q_values, transposed for speed
+        Q_T *= gamma
+        Q_T += R_T
+        V_new = Q_T.max(axis=0)
         delta = np.abs(V_new - V).max()
         V = V_new
         if keep_history:
@@ -366,6 +369,7 @@ def value_iteration(
         if delta < tol:
             break
         if gamma == 1.0 and it % 1000 == 0:  # a cheap check, rarely needed
+            Q = Q_T.T
             message = _divergence_message(mdp, V, V_checkpoint, it)
             if message:
                 raise NotConvergingError(message)
@@ -555,12 +559,19 @@ def step_reward_regimes(
     the policy stays optimal on the interval where ``Q(s, pi(s)) >= Q(s, a)`` for all ``(s, a)``:
     a set of linear inequalities whose end points are where two actions' Q-values cross. Walking
     from ``low`` to ``high`` from one breakpoint to the next gives every regime, to round-off
-    accuracy (about 1e-12), without scanning a grid of values. This is how AIMA Figure 17.2(b)
-    was computed.
+    accuracy (about 1e-12), without scanning a grid of values. On the 4x3 world this gives the
+    breakpoints of AIMA 4th ed. Figure 16.2 (-1.6497, -0.7311, -0.4526, -0.0274) and the 3rd
+    edition's -0.0850 and -0.0221, plus narrower regimes the books do not draw.
+
+    With ``gamma = 1`` the range must stay at or below 0: a positive step reward makes the
+    undiscounted values infinite.
     """
     gamma = _check_gamma(gamma)
     if not low < high:
         raise ValueError(f"need low < high, got low={low}, high={high}")
+    if gamma == 1.0 and high > 0:
+        raise ValueError(f"with gamma = 1 the step rewards must be <= 0 (a positive step reward "
+                         f"gives infinite values); got high={high}. Use gamma < 1.")
     mdp0, mdp1, mdp2 = make_world(0.0), make_world(1.0), make_world(2.0)
     if not np.allclose(mdp0.transitions.toarray(), mdp1.transitions.toarray()):
         raise ValueError("make_world(r) must change only the rewards, not the transitions")

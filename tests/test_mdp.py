@@ -155,3 +155,10 @@ def test_regimes_reject_factories_that_change_dynamics():
                             -1.0, 0.0)
     with pytest.raises(ValueError, match="low < high"):
         step_reward_regimes(robot_in_a_room, 0.0, -1.0)
+
+
+def test_regimes_refuse_positive_undiscounted_rewards():
+    with pytest.raises(ValueError, match="must be <= 0"):
+        step_reward_regimes(robot_in_a_room, -1.0, 0.5, gamma=1.0)
+    regimes = step_reward_regimes(robot_in_a_room, -0.1, 0.1, gamma=0.9)
+    assert regimes[0].low == -0.1 and regimes[-1].high == 0.1

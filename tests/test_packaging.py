@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # conda names that differ from the pip names, and conda-only helpers
 CONDA_TO_PIP = {"pytorch": "torch"}
-CONDA_ONLY = {"python", "pip", "cpuonly"}
+CONDA_ONLY = {"python", "pip", "pip:", "cpuonly"}
 
 
 def _pip_packages() -> set[str]:
