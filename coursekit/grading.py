@@ -381,7 +381,8 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
             record["notes"].append(f"{e.get('label')}: the kernel {e['lost']} in this cell; it "
                                    "was skipped and the kernel restarted")
             status = "kernel died" if e["lost"] == "died" else "cell timeout"
-        elif e["type"] == "cell" and e.get("error"):
+        elif e["type"] == "cell" and e.get("error") and \
+                not str(e["error"]).startswith("NotImplementedError"):
             record["notes"].append(f"{e.get('label')}: raised {e['error']}"[:300])
         elif e["type"] in ("gave up", "worker error"):
             record["notes"].append(str(e.get("message"))[:500])
@@ -426,6 +427,8 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
                         "to write yourself: 0 points")
         elif qid not in answered:
             res.note = "answer cell missing"
+        elif got and all(o.message.startswith("not implemented") for o in got):
+            res.note = "not implemented yet"
         for outcome, hidden in outcomes[qid]:
             if hidden:
                 res.hidden_total += 1
