@@ -231,7 +231,8 @@ class Question:
     def judge_answer(self, case: Case, got) -> Outcome:
         """Compare a (decoded, plain-data) answer with the reference, in the grader's process."""
         if self.kind == "value":
-            message = self.reference(got)
+            message = (f"not answered yet: set {self.name}" if got is None
+                       else self.reference(got))
         else:
             expected = self.reference(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
             if self.judge is not None:
@@ -248,6 +249,10 @@ class Question:
         if self.partial:
             return round(self.points * passed / len(outcomes), 4)
         return self.points if passed == len(outcomes) else 0.0
+
+
+_MISSING = object()  # the student's name is not defined
+_MISSING_ARG = object()  # check() called without an answer
 
 
 class Lab:
@@ -283,14 +288,17 @@ class Lab:
         return sum(q.points for q in self.questions.values())
 
     # -- students ------------------------------------------------------------------------------
-    def check(self, qid: str, answer=None, *, quiet: bool = False) -> "CheckReport":
+    def check(self, qid: str, answer=_MISSING_ARG, *, quiet: bool = False) -> "CheckReport":
         """Run the public checks of question ``qid`` on ``answer`` and print what happened.
 
-        ``answer`` is the student's function (or, for analysis questions, their value). Never
-        raises: a problem in the student's code is reported as a failed case with the part of
-        the traceback that is theirs.
+        ``answer`` is the student's function (or, for analysis questions, their value); left
+        out, it is looked up by the question's name in the caller's (the notebook's) globals.
+        Never raises: a problem in the student's code is reported as a failed case with the
+        part of the traceback that is theirs.
         """
         q = self[qid]
+        if answer is _MISSING_ARG:
+            answer = sys._getframe(1).f_globals.get(q.name, _MISSING)
         outcomes = []
         for case in q.cases():
             outcomes.append(_run_public_case(q, case, answer))
@@ -314,13 +322,17 @@ class CheckReport:
     def __str__(self):
         q = self.question
         n = sum(o.passed for o in self.outcomes)
-        head = f"{q.id} ({q.name}, {q.points:g} points): {n}/{len(self.outcomes)} checks passed"
-        lines = [head]
+        points = f"{q.points:g} point" + ("" if q.points == 1 else "s")
+        if q.kind == "value":
+            o = self.outcomes[0]
+            verdict = "correct" if o.passed else o.message
+            return f"{q.id} ({q.name}, {points}): {verdict}"
+        lines = [f"{q.id} ({q.name}, {points}): {n}/{len(self.outcomes)} checks passed"]
         for o in self.outcomes:
             mark = "PASS" if o.passed else "FAIL"
             lines.append(f"  [{mark}] {o.description}" + ("" if o.passed else f"\n         {o.message}"))
         if self.passed:
-            lines.append("  All public checks pass. (The grader also runs hidden checks.)")
+            lines.append("  All public checks pass. The grader also runs hidden checks on fresh inputs.")
         return "\n".join(lines)
 
     def __bool__(self):
@@ -336,8 +348,11 @@ def student_traceback(exc: BaseException) -> str:
 
 
 def _run_public_case(q: Question, case: Case, answer) -> Outcome:
-    if answer is None:
-        return Outcome(False, f"no answer given: call check({q.id!r}, {q.name})", case.description)
+    if answer is _MISSING:
+        return Outcome(False, f"{q.name} is not defined yet: run the cell that defines it",
+                       case.description)
+    if answer is None and q.kind == "value":
+        return Outcome(False, f"not answered yet: set {q.name}", case.description)
     try:
         if q.kind == "value":
             got = answer

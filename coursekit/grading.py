@@ -106,8 +106,9 @@ def resolve_lab(lab: str) -> Path:
 # ----------------------------------------------------------------------------------------------
 # Assembling what runs
 # ----------------------------------------------------------------------------------------------
-def assemble(source, student_nb) -> tuple[list[dict], list[str], set[str], list[str]]:
-    """The cells to run, notes, the question ids answered, and the student's own code.
+def assemble(source, student_nb) -> tuple[list[dict], list[str], dict[str, str], list[str]]:
+    """The cells to run, notes, the answer cell of each question answered, and all the
+    student's own code.
 
     The student's code cells run in their order. A cell carrying the id of an instructor
     set-up cell runs the instructor's source instead; check cells are dropped (checking is
@@ -116,7 +117,7 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], set[str], list[
     locked = {cell_meta(c)["id"]: c for _, c in source.cells_of("setup")}
     checks = {cell_meta(c)["id"] for _, c in source.cells_of("check")}
     solution_ids = {cell_meta(c)["id"] for _, c in source.cells_of("solution")}
-    cells, notes, answered, student_code = [], [], set(), []
+    cells, notes, answered, student_code = [], [], {}, []
     used_locked = set()
     for cell in student_nb.cells:
         if cell.get("cell_type") != "code":
@@ -131,7 +132,7 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], set[str], list[
         elif qid in checks:
             continue
         elif qid in solution_ids and qid not in answered:
-            answered.add(qid)
+            answered[qid] = text
             cells.append({"label": qid, "source": text})
             student_code.append(text)
         else:
@@ -147,12 +148,14 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], set[str], list[
 
 
 def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
-    """Forbidden coursekit functions the student's code refers to (read, not run).
+    """Forbidden coursekit functions that code refers to (read, not run).
 
-    Catches ``mdp.value_iteration``, ``from coursekit.mdp import value_iteration`` and friends;
-    the sandbox also records calls at run time.
+    Catches ``mdp.value_iteration(...)`` on a name bound to a coursekit module,
+    ``coursekit.mdp.value_iteration`` and ``from coursekit.mdp import value_iteration``; the
+    sandbox also records calls made at run time, however they are written.
     """
     names = {dotted.rsplit(".", 1)[1]: dotted for dotted in forbid}
+    modules = {dotted.rsplit(".", 1)[0] for dotted in forbid}
     found = set()
     for text in code:
         cleaned = "\n".join(line for line in text.splitlines()
@@ -161,9 +164,20 @@ def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
             tree = ast.parse(cleaned)
         except SyntaxError:
             continue
+        aliases = {m.rsplit(".", 1)[-1] for m in modules} | {"coursekit"}
+        for node in ast.walk(tree):  # names bound to coursekit modules in this code
+            if isinstance(node, ast.Import):
+                aliases.update(a.asname or a.name.split(".")[0] for a in node.names
+                               if a.name.startswith("coursekit"))
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("coursekit"):
+                aliases.update(a.asname or a.name for a in node.names)
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and node.attr in names:
-                found.add(names[node.attr])
+                base = node.value
+                while isinstance(base, ast.Attribute):
+                    base = base.value
+                if isinstance(base, ast.Name) and base.id in aliases:
+                    found.add(names[node.attr])
             elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("coursekit"):
                 found.update(names[a.name] for a in node.names if a.name in names)
                 if any(a.name == "*" for a in node.names):
@@ -419,7 +433,9 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
 
     for qid, q in lab.questions.items():
         res = results[qid]
-        banned = forbidden_uses(student_code, q.forbid) if qid in answered else []
+        # Read only the answer cell itself: teaching cells may call coursekit for
+        # illustration; calls made while an answer runs are caught in the sandbox.
+        banned = forbidden_uses([answered[qid]], q.forbid) if qid in answered else []
         got = [o for o, _ in outcomes[qid]]
         res.points = 0.0 if banned else q.score(got)
         if banned:

@@ -156,8 +156,11 @@ def follow_policy(world, policy, max_steps: int = 100):
 
 
 def _parameters(answer, names):
+    """The answer as a tuple of floats, NOT_POSSIBLE, or a message saying what was expected."""
     if isinstance(answer, str):
-        return answer
+        if answer.strip().upper().replace("_", " ") == NOT_POSSIBLE:
+            return NOT_POSSIBLE
+        return f"expected a tuple ({', '.join(names)}) or NOT_POSSIBLE, got the string {answer!r}"
     if not isinstance(answer, (tuple, list)) or len(answer) != len(names) or not all(
             isinstance(x, (int, float)) and not isinstance(x, bool) for x in answer):
         return f"expected a tuple ({', '.join(names)}) of numbers or the string {NOT_POSSIBLE!r}"
@@ -169,7 +172,7 @@ def _discount_grid_judge(target_exit, risky, possible=True):
     def judge(answer):
         params = _parameters(answer, ["discount", "noise", "step_reward"])
         if isinstance(params, str) and params != NOT_POSSIBLE:
-            return params if not params.startswith("expected") else params
+            return params
         if params == NOT_POSSIBLE:
             return None if not possible else "it is possible: find discount, noise and step reward"
         gamma, noise, step = params
@@ -203,8 +206,10 @@ for _qid, (_name, _exit, _risky, _title) in _ANALYSIS.items():
 
 def _bridge_judge(answer):
     params = _parameters(answer, ["discount", "noise"])
+    if params == NOT_POSSIBLE:
+        return "it is possible: one of the two changes makes the agent cross"
     if isinstance(params, str):
-        return None if params == NOT_POSSIBLE else params
+        return params
     gamma, noise = params
     if (gamma != 0.9) == (noise != 0.2):
         return "change exactly one of discount (0.9) and noise (0.2)"
@@ -221,9 +226,12 @@ lab.question("q7", name="answer_bridge", points=1, kind="value",
 
 
 def _bridge_discount_only(answer):
-    """With noise 0.2 no discount makes the agent cross: the answer is NOT POSSIBLE."""
-    if answer == NOT_POSSIBLE:
+    """With noise 0.2 no discount makes the agent cross (tests/test_lab1.py scans them all)."""
+    params = _parameters(answer, ["discount"])
+    if params == NOT_POSSIBLE:
         return None
+    if isinstance(params, str) and not isinstance(answer, (int, float)):
+        return params
     return "look again: try several discounts with noise 0.2 and see where the agent goes"
 
 
