@@ -31,8 +31,9 @@ NOISE = 0.2
 #: The discount for the negative step rewards: undiscounted, as in AIMA.
 GAMMA = 1.0
 #: The discount for a positive step reward. With gamma = 1 the values are infinite (living
-#: forever pays +0.01 per step), so value iteration cannot converge. With 0.99 the state next
-#: to +1 still risks the exit; with 0.999 the robot avoids both exits, as in the textbook.
+#: forever pays +0.01 per step), so value iteration cannot converge. At 0.99 living forever is
+#: worth 0.01 / (1 - 0.99) = 1, exactly the +1 exit: a tie. At 0.999 it is worth 10 and the
+#: robot avoids both exits, as in the textbook.
 POSITIVE_REWARD_GAMMA = 0.999
 #: The step rewards searched by :func:`regimes_figure`.
 REGIME_RANGE = (-3.0, 0.0)
