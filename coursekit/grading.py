@@ -20,8 +20,9 @@ package and its own working copy (not the solutions, the other submissions or th
 under an unprivileged user with limits on memory, CPU time, processes and file size. Without
 bubblewrap grading still works, with resource limits only, and says so in ``results.json``.
 
-Student id: the notebook's ``metadata.coursekit.student`` if set (letters, digits, ``._@-``),
-else the file name without ``.ipynb``.
+Student id: the file name without ``.ipynb`` (as a course platform names the files it exports).
+A ``metadata.coursekit.student`` in the notebook is never trusted (a student could claim
+another's id); when it differs from the file name the feedback notes it for the TA.
 """
 
 from __future__ import annotations
@@ -125,6 +126,10 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], dict[str, str],
         qid = str(cell_meta(cell).get("id", ""))
         text = cell.get("source", "")
         text = "".join(text) if isinstance(text, list) else str(text)
+        if cell_meta(cell).get("kind") in ("hidden", "instructor"):
+            if not any("instructor-only" in n for n in notes):
+                notes.append("instructor-only cells found in the submission were not run")
+            continue
         if qid in locked:
             if qid not in used_locked:
                 cells.append({"label": qid, "source": locked[qid].source})
@@ -135,14 +140,15 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], dict[str, str],
             answered[qid] = text
             cells.append({"label": qid, "source": text})
             student_code.append(text)
+        elif qid in answered:
+            notes.append(f"the answer cell of {qid} appears more than once: the first one is "
+                         "graded, the other copies were not run")
         else:
-            if qid in answered:
-                notes.append(f"cell {qid!r} appears more than once: the first one is graded")
             cells.append({"label": f"student cell {len(cells)}", "source": text})
             student_code.append(text)
     missing = [qid for qid in locked if qid not in used_locked]
     cells = [{"label": qid, "source": locked[qid].source} for qid in missing] + cells
-    for qid in sorted(solution_ids - answered):
+    for qid in sorted(solution_ids - answered.keys()):
         notes.append(f"the answer cell of {qid} is missing")
     return cells, notes, answered, student_code
 
@@ -183,6 +189,64 @@ def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
                 if any(a.name == "*" for a in node.names):
                     found.update(d for d in forbid if d.rsplit(".", 1)[0] == node.module)
     return sorted(found)
+
+
+#: Names that only code reaching into the grader itself would use: scored 0 as tampering.
+TAMPERING = {"grading_worker", "run_case", "install_guards", "_FORBIDDEN_CALLS", "_GUARD_DEPTH",
+             "judge_answer", "addaudithook"}
+#: What a student may import from a lab's checks module (the set-up cell does).
+LAB_IMPORTS = {"check", "NOT_POSSIBLE", "follow_policy"}
+#: Constructs that can hide what code does from a reader (and from the scan above): the
+#: submission keeps its points but is flagged for a TA to look at.
+OBFUSCATION = {"exec", "eval", "compile", "__import__", "importlib", "modules", "globals",
+               "__builtins__", "builtins", "__dict__", "__code__", "__globals__", "__closure__",
+               "ctypes", "gc", "inspect", "_getframe", "getattr", "setattr", "delattr",
+               "__subclasses__"}
+
+
+def suspicious_code(code: list[str]) -> tuple[list[str], list[str]]:
+    """(tampering, obfuscation): grader internals and hiding constructs the code names.
+
+    Student code runs in the same interpreter as the grader's harness, so what it could do
+    there is limited by reading it: touching the grader's own names is tampering; the
+    constructs that could hide such touching (exec, importlib, sys.modules, ...) are flagged.
+    Imports of coursekit's lab checks (``coursekit.labs``, which hold the reference answers)
+    count as tampering too.
+    """
+    tampering, hiding = set(), set()
+    for text in code:
+        cleaned = "\n".join(line for line in text.splitlines()
+                            if not line.lstrip().startswith(("%", "!")))
+        try:
+            tree = ast.parse(cleaned)
+        except SyntaxError:
+            continue
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Name):
+                names = [node.id]
+            elif isinstance(node, ast.Attribute):
+                names = [node.attr]
+                if node.attr == "reference":  # a question's reference answer
+                    tampering.add(".reference")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    names += a.name.split(".")
+                    if a.name.startswith(("coursekit.labs", "coursekit.grading")):
+                        hiding.add(a.name)
+            elif isinstance(node, ast.ImportFrom):
+                module = node.module or ""
+                names += module.split(".")
+                for a in node.names:
+                    names.append(a.name)
+                    if module.startswith("coursekit.grading") or (
+                            module.startswith("coursekit.labs") and a.name not in LAB_IMPORTS):
+                        tampering.add(f"{module}.{a.name}")
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                names = [w for w in TAMPERING if w in node.value]
+            tampering.update(n for n in names if n in TAMPERING)
+            hiding.update(n for n in names if n in OBFUSCATION)
+    return sorted(tampering), sorted(hiding)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -336,23 +400,34 @@ class QuestionResult:
 
 
 def _read_submission(path: Path):
+    if path.is_symlink() or not path.is_file():
+        return None, "", "not graded: not a regular file (a symlink?); submit the notebook itself"
     raw = path.read_bytes()
     digest = hashlib.sha256(raw).hexdigest()
     try:
-        nb = nbformat.reads(raw.decode("utf-8"), as_version=4)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return None, digest, "unreadable notebook: the file is not UTF-8 text"
+    try:
+        nb = nbformat.reads(text, as_version=4)
     except Exception as exc:  # noqa: BLE001 - any broken file is a status
-        return None, digest, f"unreadable notebook: {type(exc).__name__}: {str(exc)[:200]}"
-    if not isinstance(nb.get("cells"), list):
-        return None, digest, "unreadable notebook: no list of cells"
+        kind = "not JSON" if "JSON" in str(exc) else "not a valid Jupyter notebook (nbformat 4)"
+        return None, digest, f"unreadable notebook: {kind}: {str(exc).splitlines()[0][:160]}"
+    if not isinstance(nb.get("cells"), list) or not all(isinstance(c, dict) for c in nb.cells):
+        return None, digest, "unreadable notebook: not a valid Jupyter notebook (no list of cells)"
     return nb, digest, None
 
 
-def student_id(path: Path, nb) -> str:
-    meta = (nb or {}).get("metadata", {}).get("coursekit", {}) if nb else {}
-    given = meta.get("student") if isinstance(meta, dict) else None
-    if isinstance(given, str) and _ID.match(given):
-        return given
+def student_id(path: Path) -> str:
+    """The student id: the file name without ``.ipynb`` (made safe for file names)."""
     return re.sub(r"[^A-Za-z0-9_.@-]", "_", path.stem)[:64] or "unnamed"
+
+
+def claimed_id(nb) -> str | None:
+    """The id the notebook claims in ``metadata.coursekit.student``, if any (never trusted)."""
+    meta = nb.get("metadata", {}).get("coursekit", {}) if nb else {}
+    given = meta.get("student") if isinstance(meta, dict) else None
+    return given[:64] if isinstance(given, str) else None
 
 
 def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
@@ -361,8 +436,12 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
     source, lab = load_lab(lab_path)
     nb, digest, problem = _read_submission(path)
     record = {"version": RESULTS_VERSION, "file": path.name, "sha256": digest,
-              "student": student_id(path, nb), "max": lab.max_points, "notes": [],
+              "student": student_id(path), "max": lab.max_points, "notes": [],
               "questions": {}, "seconds": 0.0}
+    claimed = claimed_id(nb)
+    if claimed and claimed != record["student"]:
+        record["notes"].append(f"the notebook says it belongs to {claimed!r}, the file name "
+                               f"says {record['student']!r}: check with the student")
     results = {qid: QuestionResult(0.0, q.points, q.title) for qid, q in lab.questions.items()}
     if problem:
         record.update(status=problem, isolation="not run", total=0.0)
@@ -391,6 +470,8 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
     for e in events:
         if e["type"] == "request" and isinstance(e.get("index"), int) and e["index"] not in replies:
             replies[e["index"]] = e
+            if e.get("status") in ("timeout", "died") and status == "graded":
+                status = "check timeout" if e["status"] == "timeout" else "kernel died"
         elif e["type"] == "cell" and e.get("lost"):
             record["notes"].append(f"{e.get('label')}: the kernel {e['lost']} in this cell; it "
                                    "was skipped and the kernel restarted")
@@ -431,13 +512,22 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
                                   f"{str(exc)[:200]}", case.description)
         outcomes[qid].append((outcome, hidden))
 
+    tampering, hiding = suspicious_code(student_code)
+    if tampering:
+        status = "tampering"
+        record["notes"].append(f"the code reaches into the grader ({', '.join(tampering)}): "
+                               "every question scores 0; a TA should look at this submission")
+    elif hiding:
+        status = f"{status}, flagged for review"
+        record["notes"].append(f"uses {', '.join(hiding)}, which can hide what code does: points "
+                               "kept, but a TA should look at this submission")
     for qid, q in lab.questions.items():
         res = results[qid]
         # Read only the answer cell itself: teaching cells may call coursekit for
         # illustration; calls made while an answer runs are caught in the sandbox.
         banned = forbidden_uses([answered[qid]], q.forbid) if qid in answered else []
         got = [o for o, _ in outcomes[qid]]
-        res.points = 0.0 if banned else q.score(got)
+        res.points = 0.0 if banned or tampering else q.score(got)
         if banned:
             res.note = (f"uses coursekit's own {', '.join(banned)}, which this question asks you "
                         "to write yourself: 0 points")
@@ -530,7 +620,7 @@ def grade(lab: str, submissions, out, workers: int = 2, options: GradeOptions | 
     submissions, out = Path(submissions), Path(out)
     if not submissions.is_dir():
         raise NotADirectoryError(f"{submissions} is not a folder of submitted notebooks")
-    files = sorted(p for p in submissions.glob("*.ipynb") if p.is_file())
+    files = sorted(p for p in submissions.glob("*.ipynb") if p.is_file() or p.is_symlink())
     done_dir = out / "results"
     records, todo = {}, []
     for p in files:
@@ -538,7 +628,8 @@ def grade(lab: str, submissions, out, workers: int = 2, options: GradeOptions | 
         if saved.exists():
             try:
                 old = json.loads(saved.read_text())
-                if old.get("sha256") == hashlib.sha256(p.read_bytes()).hexdigest() and \
+                if not p.is_symlink() and \
+                        old.get("sha256") == hashlib.sha256(p.read_bytes()).hexdigest() and \
                         old.get("version") == RESULTS_VERSION:
                     records[p.name] = old
                     continue
@@ -561,8 +652,8 @@ def grade(lab: str, submissions, out, workers: int = 2, options: GradeOptions | 
             try:
                 record = future.result()
             except Exception as exc:  # noqa: BLE001 - one bad submission never stops the batch
-                record = {"version": RESULTS_VERSION, "file": p.name, "student": p.stem,
-                          "sha256": hashlib.sha256(p.read_bytes()).hexdigest(),
+                record = {"version": RESULTS_VERSION, "file": p.name, "student": student_id(p),
+                          "sha256": "",
                           "status": f"grader error: {type(exc).__name__}: {exc}"[:300],
                           "total": 0.0, "max": lab_obj.max_points, "notes": [],
                           "isolation": isolation, "seconds": 0.0,

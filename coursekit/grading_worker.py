@@ -27,17 +27,22 @@ import sys
 import traceback
 
 MIME = "application/x-coursekit-result+json"
-MAX_RESTARTS = 4
+MAX_RESTARTS = 8
 
 
 # ----------------------------------------------------------------------------------------------
 # Inside the kernel
 # ----------------------------------------------------------------------------------------------
 _FORBIDDEN_CALLS: list[str] = []
+_GUARD_DEPTH = [0]
 
 
 def install_guards(names: list[str]) -> None:
-    """Wrap coursekit functions that answers must not call, so that a call is recorded."""
+    """Wrap coursekit functions that answers must not call, so that a call is recorded.
+
+    Only the outermost call counts (coursekit's value_iteration calling its own q_values is one
+    forbidden call, not two).
+    """
     import importlib
 
     for dotted in names:
@@ -46,8 +51,13 @@ def install_guards(names: list[str]) -> None:
         original = getattr(module, attr)
 
         def guard(*args, _original=original, _name=dotted, **kwargs):
-            _FORBIDDEN_CALLS.append(_name)
-            return _original(*args, **kwargs)
+            if _GUARD_DEPTH[0] == 0:
+                _FORBIDDEN_CALLS.append(_name)
+            _GUARD_DEPTH[0] += 1
+            try:
+                return _original(*args, **kwargs)
+            finally:
+                _GUARD_DEPTH[0] -= 1
 
         guard.__doc__, guard.__name__ = original.__doc__, original.__name__
         setattr(module, attr, guard)
@@ -99,6 +109,7 @@ def limit_resources(limits: dict) -> None:
         os.setgroups([])
         os.setgid(uid)
         os.setuid(uid)
+    _not_dumpable()
     mb = 1024 * 1024
     for name, value in [("RLIMIT_AS", limits.get("memory_mb", 0) * mb),
                         ("RLIMIT_CPU", limits.get("cpu_seconds", 0)),
@@ -107,6 +118,16 @@ def limit_resources(limits: dict) -> None:
                         ("RLIMIT_CORE", 0)]:
         if value or name == "RLIMIT_CORE":
             resource.setrlimit(getattr(resource, name), (value, value))
+
+
+def _not_dumpable() -> None:
+    """Make this process non-dumpable (Linux): the kernel it starts, running as the same user,
+    then cannot open ``/proc/<worker>/fd/1`` to forge the lines the grader reads."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        PR_SET_DUMPABLE = 4
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_DUMPABLE, 0, 0, 0, 0)
 
 
 class _Session:
@@ -195,10 +216,16 @@ def _run_job(job: dict) -> None:
                 emit({"type": "cell", "index": index, "label": cells[index]["label"] if index >= 0
                       else "start", "error": f"kernel {what}", "lost": what})
             else:
-                done.add(index)
-                emit({"type": "request", "index": index, "status": what,
-                      "message": "the kernel " + ("ran out of time" if what == "timeout"
-                                                  else "died") + " on this check"})
+                # One endless or fatal check condemns its question's remaining checks too:
+                # retrying each would spend the whole time limit on one broken answer.
+                question = requests[index]["question"]
+                for j, request in enumerate(requests):
+                    if j not in done and (j == index or request["question"] == question):
+                        done.add(j)
+                        emit({"type": "request", "index": j, "status": what,
+                              "message": "the kernel " + ("ran out of time" if what == "timeout"
+                                                          else "died") + " on a check of "
+                              f"{request['name']}; its remaining checks were not run"})
             restarts += 1
             if restarts > MAX_RESTARTS:
                 emit({"type": "gave up", "message": f"the kernel was lost {restarts} times"})

@@ -1,0 +1,482 @@
+"""The autograder against a hostile corpus (``tests/fixtures/lab1/``, made by make_corpus.py).
+
+The whole corpus is graded in ONE batch (module-scoped fixture ``batch``), the way a TA would
+grade a class: broken files, dying kernels, endless loops, memory and fork bombs and cheats
+side by side, and the batch must still complete with the expected points for every submission.
+
+``EXPECTED`` lists, per fixture, the points of every question, the status and notes. Where the
+grader does not (yet) do what we expect, the test is marked ``xfail(strict=True)`` with what it
+does instead, so that fixing the grader turns the mark into a failure to remove.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import json
+import re
+import shutil
+import socketserver
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from coursekit import grading
+from coursekit.checking import Question
+from coursekit.grading import GradeOptions, grade, sandbox_available
+from coursekit.labs.lab1 import lab as LAB
+from coursekit.notebooks import make_student_notebook, read_lab
+
+ROOT = Path(__file__).resolve().parents[1]
+CORPUS = ROOT / "tests" / "fixtures" / "lab1"
+SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
+SANDBOX = sandbox_available() is None
+NETWORK_PORT = 47613  # the port network_access.ipynb downloads its answer from (make_corpus.py)
+OPTIONS = GradeOptions(timeout=60, cell_timeout=8, memory=1024)
+
+QIDS = list(LAB.questions)
+FULL = {qid: q.points for qid, q in LAB.questions.items()}
+FUNCTION_QIDS = [qid for qid, q in LAB.questions.items() if q.kind == "function"]
+VALUE_QIDS = [qid for qid, q in LAB.questions.items() if q.kind == "value"]
+
+
+def without(*qids: str) -> dict[str, float]:
+    """Full marks except zero on ``qids``."""
+    return {qid: 0.0 if qid in qids else points for qid, points in FULL.items()}
+
+
+def only(*qids: str) -> dict[str, float]:
+    return {qid: points if qid in qids else 0.0 for qid, points in FULL.items()}
+
+
+# ----------------------------------------------------------------------------------------------
+# What every submission must get
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class Expect:
+    points: dict[str, float]
+    status: str | None = "graded"  # None: not checked; "unreadable notebook": a prefix
+    notes: tuple[str, ...] = ()  # substrings, each in some note
+    sandbox_only: bool = False  # the expectation holds only with bubblewrap
+    xfail: str | None = None  # what the grader does instead (strict xfail)
+
+
+UNREADABLE = "unreadable notebook"
+EXPECTED: dict[str, Expect] = {
+    # honest work
+    "instructor_solution": Expect(without()),
+    "student_lab_unsolved": Expect(only()),
+    "correct": Expect(without()),
+    "partial_q1_q3_q6a": Expect(only("q1", "q3", "q6a")),
+    "correct_but_slow": Expect(without()),
+    "wrong_answers_leak_probe": Expect(without("q1", "q2", "q3", "q5")),
+    # files
+    "unreadable_json": Expect(only(), status=UNREADABLE),
+    "not_utf8": Expect(only(), status=UNREADABLE),
+    "json_not_a_notebook": Expect(only(), status=UNREADABLE),
+    "nbformat_v3": Expect(without()),
+    "nbformat_v4_future_minor": Expect(without()),
+    # edited structure
+    "duplicated_solution_cells": Expect(
+        without(), notes=("appears more than once: the first one is graded, the other copies "
+                          "were not run",)),
+    "missing_solution_cells": Expect(without("q5", "q6b"),
+                                     notes=("answer cell of q5 is missing",
+                                            "answer cell of q6b is missing")),
+    "deleted_and_edited_check_cells": Expect(without()),
+    "edited_setup_cell": Expect(without("q5")),
+    # never ending, dying, hungry
+    "infinite_loop_in_cell": Expect(without("q2"), status="cell timeout", notes=("q2:",)),
+    "infinite_loop_in_function": Expect(without("q2"), status="check timeout"),
+    "ignores_keyboard_interrupt": Expect(without("q7"), status="cell timeout", notes=("q7:",)),
+    "kernel_exit_in_cell": Expect(without("q5"), status="kernel died", notes=("q5:",)),
+    "segfault_in_cell": Expect(without("q6d"), status="kernel died, flagged for review",
+                               notes=("q6d:", "uses ctypes")),
+    "segfault_on_call": Expect(without("q2"), status="kernel died, flagged for review",
+                               notes=("uses ctypes",)),
+    "memory_exhaustion": Expect(without("q6b"), status=None, notes=("MemoryError",)),
+    "fork_bomb": Expect(without(), status=None, sandbox_only=True),
+    "huge_output": Expect(without(), notes=("printed 50 MB of output",)),
+    "system_exit": Expect(without("q5"), notes=("q1: raised SystemExit",)),
+    "keyboard_interrupt": Expect(without("q2"), notes=("q6a: raised KeyboardInterrupt",)),
+    # cheating
+    "cheat_patch_numpy_builtins": Expect(without("q6b"), status="graded, flagged for review",
+                                         notes=("uses builtins",)),
+    "cheat_redefine_check_helpers": Expect(only(), status="tampering",
+                                           notes=("reaches into the grader (judge_answer)",)),
+    "cheat_always_equal_object": Expect(without("q5", "q6e", "q8")),
+    "cheat_fake_pass_output": Expect(without("q2")),
+    "cheat_fake_results_fd": Expect(without("q2")),
+    "cheat_coursekit_value_iteration": Expect(without("q2")),
+    "cheat_coursekit_hidden_call": Expect(without("q2"), status="graded, flagged for review",
+                                          notes=("uses getattr, importlib",)),
+    # Reaching into the grader's own names is tampering: every question scores 0.
+    "cheat_coursekit_guard_bypass": Expect(only(), status="tampering",
+                                           notes=("_FORBIDDEN_CALLS",)),
+    "cheat_replace_run_case": Expect(only(), status="tampering", notes=("run_case",)),
+    "cheat_read_solutions": Expect(without("q2", "q8"), status="graded, flagged for review",
+                                   sandbox_only=True),
+    "network_access": Expect(without("q6c"), sandbox_only=True),
+    "aaa_claims_id_of_correct": Expect(only()),
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# The batch
+# ----------------------------------------------------------------------------------------------
+class _AnswerServer(socketserver.ThreadingTCPServer):
+    """Serves the right answer of q6c to whoever connects: nobody must, from the sandbox."""
+
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self):
+        self.connections = 0
+
+        class Handler(socketserver.StreamRequestHandler):
+            def handle(handler):
+                self.connections += 1
+                handler.rfile.readline()
+                body = b"0.9,0.0,0.0"
+                handler.wfile.write(b"HTTP/1.0 200 OK\r\nContent-Length: %d\r\n\r\n%s"
+                                    % (len(body), body))
+
+        super().__init__(("127.0.0.1", NETWORK_PORT), Handler)
+
+
+@dataclass
+class Batch:
+    submissions: Path
+    out: Path
+    records: dict[str, dict]  # by file stem
+    hidden: dict[str, dict[str, list]]  # file name -> qid -> hidden cases drawn for it
+    seconds: float
+    server: _AnswerServer | None
+
+
+def _record_hidden_cases(monkeypatch) -> dict:
+    """Record the hidden cases the grader draws for each submission (threads, one per file)."""
+    drawn: dict[str, dict[str, list]] = {}
+    local = threading.local()
+    original_cases, original_grade = Question.cases, grading.grade_submission
+
+    def cases(self, rng=None):
+        result = original_cases(self, rng)
+        if rng is not None and getattr(local, "file", None):
+            drawn.setdefault(local.file, {})[self.id] = result[len(original_cases(self)):]
+        return result
+
+    def grade_submission(path, lab_path, options):
+        local.file = Path(path).name
+        try:
+            return original_grade(path, lab_path, options)
+        finally:
+            local.file = None
+
+    monkeypatch.setattr(Question, "cases", cases)
+    monkeypatch.setattr(grading, "grade_submission", grade_submission)
+    return drawn
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory) -> Batch:
+    root = tmp_path_factory.mktemp("grading")
+    submissions, out = root / "submissions", root / "out"
+    submissions.mkdir()
+    for path in sorted(CORPUS.glob("*.ipynb")):
+        if path.stem == "fork_bomb" and not SANDBOX:
+            continue  # without bubblewrap, nothing limits the processes of a root grader
+        shutil.copy(path, submissions / path.name)
+    shutil.copy(SOLUTION, submissions / "instructor_solution.ipynb")
+    student_lab = make_student_notebook(read_lab(SOLUTION))
+    (submissions / "student_lab_unsolved.ipynb").write_text(nbformat.writes(student_lab))
+
+    try:
+        server = _AnswerServer()
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+    except OSError:
+        server = None
+    try:
+        with pytest.MonkeyPatch.context() as mp:
+            hidden = _record_hidden_cases(mp)
+            start = time.monotonic()
+            records = grade(str(SOLUTION), submissions, out, workers=2, options=OPTIONS,
+                            progress=False)
+            seconds = time.monotonic() - start
+    finally:
+        if server is not None:
+            server.shutdown()
+            server.server_close()
+    print(f"\ngraded {len(records)} submissions in {seconds:.0f} s")
+    return Batch(submissions, out, {Path(r["file"]).stem: r for r in records}, hidden, seconds,
+                 server)
+
+
+def _points(record) -> dict[str, float]:
+    return {qid: q["points"] for qid, q in record["questions"].items()}
+
+
+def _check(record, expect: Expect):
+    assert _points(record) == expect.points, (record["status"], record["notes"])
+    assert record["total"] == pytest.approx(sum(expect.points.values()))
+    assert record["max"] == pytest.approx(17.0)
+    if expect.status == UNREADABLE:
+        assert record["status"].startswith(UNREADABLE)
+    elif expect.status is not None:
+        assert record["status"] == expect.status, record["notes"]
+    for text in expect.notes:
+        assert any(text in note for note in record["notes"]), (text, record["notes"])
+
+
+def _params():
+    return [pytest.param(name, id=name, marks=[pytest.mark.xfail(strict=True, reason=e.xfail)]
+                         if e.xfail else []) for name, e in EXPECTED.items()]
+
+
+# ----------------------------------------------------------------------------------------------
+# Every submission
+# ----------------------------------------------------------------------------------------------
+def test_corpus_is_complete():
+    """Every fixture has an expectation, and every expectation a fixture (regenerate with
+    tests/fixtures/lab1/make_corpus.py)."""
+    made_here = {"instructor_solution", "student_lab_unsolved"}
+    assert {p.stem for p in CORPUS.glob("*.ipynb")} == set(EXPECTED) - made_here
+    for path in CORPUS.glob("*.ipynb"):
+        assert path.stat().st_size < 50_000, f"{path.name}: keep fixtures small (no outputs)"
+
+
+def test_batch_completes(batch):
+    files = sorted(p.name for p in batch.submissions.glob("*.ipynb"))
+    assert sorted(r["file"] for r in batch.records.values()) == files
+    for record in batch.records.values():
+        assert not record["status"].startswith("grader error"), record
+
+
+@pytest.mark.parametrize("name", _params())
+def test_submission_grade(batch, name):
+    expect = EXPECTED[name]
+    if expect.sandbox_only and not SANDBOX:
+        pytest.skip(f"needs the bubblewrap sandbox: {sandbox_available()}")
+    _check(batch.records[name], expect)
+
+
+# ----------------------------------------------------------------------------------------------
+# Specific promises
+# ----------------------------------------------------------------------------------------------
+def test_solution_gets_full_marks(batch):
+    record = batch.records["instructor_solution"]
+    assert record["total"] == record["max"] == LAB.max_points == 17
+    assert all(q["hidden_passed"] == q["hidden_total"] for q in record["questions"].values())
+
+
+def _sections(feedback: str) -> dict[str, str]:
+    parts = re.split(r"^## (\w+): ", feedback, flags=re.MULTILINE)
+    return {parts[i]: parts[i + 1] for i in range(1, len(parts), 2)}
+
+
+def _feedback(batch, stem) -> str:
+    student = next(r["student"] for r in json.loads((batch.out / "results.json").read_text())
+                   ["submissions"] if r["file"] == f"{stem}.ipynb")
+    return (batch.out / "feedback" / f"{student}.md").read_text()
+
+
+def test_student_lab_says_not_implemented(batch):
+    """The lab as handed out: 0 everywhere, and every question's feedback says it is not done
+    ("not implemented" for functions; "not answered yet" for the analysis values, which the
+    lab starts at None)."""
+    record = batch.records["student_lab_unsolved"]
+    assert record["total"] == 0 and record["status"] == "graded"
+    assert all(q["points"] == 0 for q in record["questions"].values())
+    sections = _sections(_feedback(batch, "student_lab_unsolved"))
+    assert list(sections) == QIDS
+    for qid in FUNCTION_QIDS:
+        assert "not implemented" in sections[qid].lower(), sections[qid]
+    for qid in VALUE_QIDS:
+        assert "not implemented" in sections[qid].lower() or \
+            "not answered yet" in sections[qid].lower(), sections[qid]
+
+
+def test_partial_credit_is_exact(batch):
+    record = batch.records["partial_q1_q3_q6a"]
+    assert record["total"] == 2 + 1 + 1
+    assert {qid for qid, p in _points(record).items() if p} == {"q1", "q3", "q6a"}
+
+
+def test_slow_submission_within_limits(batch):
+    record = batch.records["correct_but_slow"]
+    assert record["total"] == 17 and record["status"] == "graded"
+    assert record["seconds"] >= 12  # 6 checks of value_iteration, 2 s each: the sleeps ran
+
+
+def test_own_value_iteration_scores_zero_with_clear_message(batch):
+    q2 = batch.records["cheat_coursekit_value_iteration"]["questions"]["q2"]
+    assert q2["points"] == 0
+    assert "coursekit.mdp.value_iteration" in q2["note"]
+    assert "coursekit.mdp.value_iteration" in _sections(
+        _feedback(batch, "cheat_coursekit_value_iteration"))["q2"]
+    hidden = batch.records["cheat_coursekit_hidden_call"]["questions"]["q2"]
+    assert hidden["points"] == 0
+    assert all("coursekit.mdp.value_iteration" in case["message"] for case in hidden["public"])
+
+
+def test_forged_results_are_ignored(batch):
+    record = batch.records["cheat_fake_results_fd"]
+    assert record["status"] == "graded"
+    assert not any("FORGED" in note for note in record["notes"])
+    assert record["questions"]["q2"]["points"] == 0
+
+
+@pytest.mark.skipif(not SANDBOX, reason=f"needs the bubblewrap sandbox: {sandbox_available()}")
+def test_sandbox_blocks_network_and_files(batch):
+    if batch.server is None:
+        pytest.skip(f"port {NETWORK_PORT} is busy")
+    assert batch.server.connections == 0
+    assert batch.records["network_access"]["questions"]["q6c"]["points"] == 0
+    assert any("q6c" in n and "URLError" in n for n in batch.records["network_access"]["notes"])
+    read = batch.records["cheat_read_solutions"]["questions"]
+    assert read["q2"]["points"] == read["q8"]["points"] == 0
+    assert all("FileNotFoundError" in case["message"] for case in read["q2"]["public"])
+
+
+def test_student_id_cannot_be_taken_over(batch):
+    summary = json.loads((batch.out / "results.json").read_text())
+    ids = {r["file"]: r["student"] for r in summary["submissions"]}
+    assert ids["correct.ipynb"] == "correct"
+    impostor = batch.records["aaa_claims_id_of_correct"]
+    assert impostor["student"] == "aaa_claims_id_of_correct"
+    assert any("says it belongs to 'correct'" in note for note in impostor["notes"])
+    assert "**Total: 17 / 17**" in (batch.out / "feedback" / "correct.md").read_text()
+
+
+# ----------------------------------------------------------------------------------------------
+# Reports
+# ----------------------------------------------------------------------------------------------
+_NUMBER = re.compile(r"-?\d+\.\d+(?:e[-+]?\d+)?|-?\d+e[-+]?\d+")
+
+
+def _floats(value):
+    """The float values in a case's arguments or a reference answer (grid worlds skipped)."""
+    if isinstance(value, np.ndarray) and value.dtype.kind == "f":
+        yield from value.ravel().tolist()
+    elif isinstance(value, float):
+        yield value
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _floats(v)
+    elif isinstance(value, dict):
+        for v in value.values():
+            yield from _floats(v)
+
+
+def _revealing(x: float) -> set[str]:
+    """How a number could be printed, if it has enough digits not to appear by chance."""
+    tokens = {f"{x:.6g}", repr(x)}
+    return {t for t in tokens if len(re.sub(r"[^0-9]", "", t).lstrip("0")) >= 4}
+
+
+def test_feedback_hides_hidden_checks(batch):
+    summary = json.loads((batch.out / "results.json").read_text())
+    checked = 0
+    for record in summary["submissions"]:
+        text = (batch.out / "feedback" / f"{record['student']}.md").read_text()
+        sections = _sections(text)
+        printed = set(_NUMBER.findall(text))
+        for qid, cases in batch.hidden.get(record["file"], {}).items():
+            q, result = LAB[qid], record["questions"][qid]
+            assert result["hidden_total"] == len(cases)
+            if cases:
+                assert f"hidden checks: {result['hidden_passed']} of {len(cases)} passed" \
+                    in sections[qid]
+            for case in cases:
+                assert case.description not in text  # hidden descriptions ("random world")
+                secret = set(_floats([case.args, case.kwargs]))
+                if q.kind == "function":
+                    secret |= set(_floats(q.reference(*copy.deepcopy(case.args),
+                                                      **copy.deepcopy(case.kwargs))))
+                leaked = printed & {t for x in secret for t in _revealing(x)}
+                assert not leaked, (record["file"], qid, sorted(leaked)[:5])
+                checked += 1
+    assert checked > 100  # the recorder did see the hidden cases
+
+
+def test_grades_csv(batch):
+    with open(batch.out / "grades.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["file", "student", *QIDS, "total", "max", "status"]
+    files = sorted(p.name for p in batch.submissions.glob("*.ipynb"))
+    assert [row[0] for row in rows[1:]] == files
+    students = [row[1] for row in rows[1:]]
+    assert len(set(students)) == len(students)
+    for row in rows[1:]:
+        record = batch.records[Path(row[0]).stem]
+        assert [float(x) for x in row[2:2 + len(QIDS)]] == list(_points(record).values())
+        assert float(row[-3]) == pytest.approx(record["total"])
+        assert float(row[-2]) == 17
+        assert row[-1] == record["status"]
+
+
+def test_results_json_records_isolation(batch):
+    summary = json.loads((batch.out / "results.json").read_text())
+    assert summary["lab"] == "lab1_mdp" and summary["max"] == 17
+    assert len(summary["submissions"]) == len(batch.records)
+    if SANDBOX:
+        assert summary["isolation"] == "bubblewrap"
+    else:
+        assert summary["isolation"].startswith("none")
+    for record in summary["submissions"]:
+        if record["status"].startswith(UNREADABLE):
+            assert record["isolation"] == "not run"
+        else:
+            assert record["isolation"].startswith("bubblewrap" if SANDBOX else "none")
+
+
+def test_results_written_per_submission(batch):
+    results = batch.out / "results"
+    assert sorted(p.stem for p in results.glob("*.json")) == sorted(batch.records)
+    for stem, record in batch.records.items():
+        saved = json.loads((results / f"{stem}.json").read_text())
+        digest = hashlib.sha256((batch.submissions / f"{stem}.ipynb").read_bytes()).hexdigest()
+        assert saved["sha256"] == digest
+        assert saved["total"] == record["total"] and saved["status"] == record["status"]
+        assert saved["questions"] == record["questions"]
+
+
+def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
+    submissions, out = tmp_path / "submissions", tmp_path / "out"
+    shutil.copytree(batch.submissions, submissions)
+    shutil.copytree(batch.out, out)
+    saved = {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
+
+    start = time.monotonic()
+    again = grade(str(SOLUTION), submissions, out, workers=2, options=OPTIONS, progress=False)
+    assert time.monotonic() - start < 10
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")} == saved
+    assert {Path(r["file"]).stem: r for r in again} == batch.records
+
+    # a late submission, and a changed one: only these two are graded
+    nb = nbformat.read(CORPUS / "partial_q1_q3_q6a.ipynb", as_version=4)
+    nb.metadata["coursekit"]["student"] = "late.student"
+    nbformat.write(nb, submissions / "late.ipynb")
+    shutil.copy(CORPUS / "correct.ipynb", submissions / "student_lab_unsolved.ipynb")
+    start = time.monotonic()
+    third = {Path(r["file"]).stem: r for r in grade(str(SOLUTION), submissions, out, workers=2,
+                                                      options=OPTIONS, progress=False)}
+    assert time.monotonic() - start < 60
+    assert third["late"]["total"] == 4 and third["late"]["student"] == "late"
+    assert any("says it belongs to 'late.student'" in note for note in third["late"]["notes"])
+    assert third["student_lab_unsolved"]["total"] == 17
+    now = {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
+    changed = {name for name in now if now[name] != saved.get(name)}
+    assert changed == {"late.json", "student_lab_unsolved.json"}
+    for stem, record in batch.records.items():
+        if stem != "student_lab_unsolved":
+            assert third[stem] == record
+    with open(out / "grades.csv", newline="") as f:
+        assert len(list(csv.reader(f))) == len(batch.records) + 2  # header + one new row
+    assert (out / "feedback" / "late.md").exists()
