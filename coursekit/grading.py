@@ -153,6 +153,18 @@ def assemble(source, student_nb) -> tuple[list[dict], list[str], dict[str, str],
     return cells, notes, answered, student_code
 
 
+def _parse_cells(code: list[str]):
+    """The syntax trees of code cells, IPython magics and shell lines left out; a cell that
+    does not parse is skipped (running it fails anyway)."""
+    for text in code:
+        cleaned = "\n".join(line for line in text.splitlines()
+                            if not line.lstrip().startswith(("%", "!")))
+        try:
+            yield ast.parse(cleaned)
+        except SyntaxError:
+            continue
+
+
 def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
     """Forbidden coursekit functions that code refers to (read, not run).
 
@@ -163,13 +175,7 @@ def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
     names = {dotted.rsplit(".", 1)[1]: dotted for dotted in forbid}
     modules = {dotted.rsplit(".", 1)[0] for dotted in forbid}
     found = set()
-    for text in code:
-        cleaned = "\n".join(line for line in text.splitlines()
-                            if not line.lstrip().startswith(("%", "!")))
-        try:
-            tree = ast.parse(cleaned)
-        except SyntaxError:
-            continue
+    for tree in _parse_cells(code):
         aliases = {m.rsplit(".", 1)[-1] for m in modules} | {"coursekit"}
         for node in ast.walk(tree):  # names bound to coursekit modules in this code
             if isinstance(node, ast.Import):
@@ -214,13 +220,7 @@ def suspicious_code(code: list[str]) -> tuple[list[str], list[str]]:
     count as tampering too.
     """
     tampering, hiding = set(), set()
-    for text in code:
-        cleaned = "\n".join(line for line in text.splitlines()
-                            if not line.lstrip().startswith(("%", "!")))
-        try:
-            tree = ast.parse(cleaned)
-        except SyntaxError:
-            continue
+    for tree in _parse_cells(code):
         for node in ast.walk(tree):
             names = []
             if isinstance(node, ast.Name):
