@@ -1,0 +1,41 @@
+"""DeepTraffic: a faithful, vectorised port of the MIT 6.S094 DeepTraffic game.
+
+Students train a network to drive the red ego car through dense highway traffic as fast as
+possible; a policy is scored by its average speed in mph over 500 runs of 2000 frames, exactly
+as the course website scored it.
+
+Modules (read in this order)
+----------------------------
+``config``   the road's constants and the student's parameters (``DeepTrafficConfig``)
+``rng``      the Park-Miller generator of the original
+``sim``      the game, frame by frame, on many roads at once (``Simulation``)
+``policy``   constant policies, callables and ConvNetJS networks (``from_convnetjs``)
+``evaluate`` the original evaluation, ``mode="exact"`` (run for run) or ``"fast"``
+``decisions`` the decision-level step API for learners (``DecisionSim``)
+``env``      Gymnasium environments (``DeepTrafficEnv``, ``DeepTrafficVectorEnv``)
+
+Quick start::
+
+    from coursekit.deeptraffic import evaluate
+    evaluate(0).score                 # "no action": 51.57 mph, as the original
+    evaluate(0, mode="fast").score    # the same game on 500 independent roads at once
+"""
+
+from coursekit.deeptraffic.config import ACTIONS, DeepTrafficConfig
+from coursekit.deeptraffic.evaluate import EvaluationResult, evaluate, evaluate_many, score_of_runs
+from coursekit.deeptraffic.policy import ConstantPolicy, ConvNetJSNet, as_policy, from_convnetjs
+from coursekit.deeptraffic.sim import Simulation
+
+__all__ = [
+           "ACTIONS",
+           "ConstantPolicy",
+           "ConvNetJSNet",
+           "DeepTrafficConfig",
+           "EvaluationResult",
+           "Simulation",
+           "as_policy",
+           "evaluate",
+           "evaluate_many",
+           "from_convnetjs",
+           "score_of_runs",
+]

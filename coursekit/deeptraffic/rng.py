@@ -1,0 +1,94 @@
+"""The Park-Miller "minimal standard" generator that the original DeepTraffic game uses.
+
+Park & Miller (1988), *Random number generators: good ones are hard to find*: the state is an
+integer g in [1, 2**31 - 2]; one step is ``g = 16807 * g mod (2**31 - 1)`` and a uniform draw
+is ``U = (g - 1) / (2**31 - 2)``, in [0, 1). Seeding with s sets ``g = s mod (2**31 - 1)``
+with JavaScript's remainder (the sign of s), and adds ``2**31 - 2`` when that is <= 0.
+
+Every number here is exact: states are int64 (a product of two states is below 2**62), and the
+division producing U is the same IEEE double division as the original's, so the draws are
+bit-for-bit those of the game.
+
+The simulation keeps one state per road in an int64 array and draws from all roads at once:
+``state * 16807**k mod m`` is the k-th next state, so a block of k draws per road is a single
+vectorised product with the precomputed powers ``POWERS``.
+"""
+
+from __future__ import annotations
+
+from numbers import Integral
+
+import numpy as np
+
+__all__ = [
+    "MODULUS",
+    "MULTIPLIER",
+    "POWERS",
+    "ParkMiller",
+    "advance",
+    "next_states",
+    "seed_state",
+    "to_uniform",
+]
+
+MODULUS = 2_147_483_647  # 2**31 - 1, a prime
+MULTIPLIER = 16_807  # 7**5, a primitive root of MODULUS
+_MAX_POWER = 256  # more draws than one frame of one road can ever need (at most 80)
+
+# POWERS[k] = 16807**k mod m: a state times POWERS[k] (mod m) is that state k steps later.
+POWERS = np.empty(_MAX_POWER + 1, dtype=np.int64)
+POWERS[0] = 1
+for _k in range(1, _MAX_POWER + 1):
+    POWERS[_k] = POWERS[_k - 1] * MULTIPLIER % MODULUS
+
+
+def seed_state(seed) -> int:
+    """The generator state after seeding with the integer ``seed``, as the original seeds it."""
+    if isinstance(seed, bool) or not isinstance(seed, Integral):
+        raise TypeError(f"a Park-Miller seed must be an integer, got {seed!r}")
+    seed = int(seed)
+    g = abs(seed) % MODULUS
+    if seed < 0:  # JavaScript's % keeps the sign of the dividend
+        g = -g
+    if g <= 0:
+        g += MODULUS - 1
+    return g
+
+
+def to_uniform(states):
+    """Uniform draws in [0, 1) from generator states (an int or an int64 array)."""
+    return (np.asarray(states, dtype=np.float64) - 1.0) / (MODULUS - 1)
+
+
+def next_states(states: np.ndarray, k: int) -> np.ndarray:
+    """The next ``k`` states of every generator in ``states`` (shape (n,)): shape (n, k)."""
+    return states[:, None] * POWERS[1:k + 1] % MODULUS
+
+
+def advance(states: np.ndarray, counts) -> np.ndarray:
+    """The states after ``counts`` more draws (an int or one count per generator)."""
+    counts = np.asarray(counts)
+    if counts.size and counts.max() > _MAX_POWER:  # jump ahead: 16807**n mod m
+        mult = np.array([pow(MULTIPLIER, int(n), MODULUS) for n in counts.ravel()],
+                        dtype=np.int64).reshape(counts.shape)
+        return states * mult % MODULUS
+    return states * POWERS[counts] % MODULUS
+
+
+class ParkMiller:
+    """One Park-Miller stream, for scalar use (tests, the game's load-time draws)."""
+
+    def __init__(self, seed=1):
+        self.state = seed_state(seed)
+
+    def seed(self, seed) -> None:
+        self.state = seed_state(seed)
+
+    def random(self) -> float:
+        """The next uniform draw in [0, 1)."""
+        self.state = self.state * MULTIPLIER % MODULUS
+        return (self.state - 1) / (MODULUS - 1)
+
+    def uniforms(self, n: int) -> np.ndarray:
+        """The next ``n`` uniform draws, as a float64 array."""
+        return np.array([self.random() for _ in range(n)], dtype=np.float64)

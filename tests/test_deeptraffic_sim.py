@@ -1,0 +1,272 @@
+"""The DeepTraffic game's rules: safety system, lane changes, learning input, seeding, errors."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coursekit.deeptraffic import DeepTrafficConfig, Simulation, evaluate, from_convnetjs
+from coursekit.deeptraffic.decisions import DecisionSim
+from coursekit.deeptraffic.sim import EMPTY
+
+FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
+NO_ACTION = lambda inputs: np.zeros(len(inputs), dtype=int)
+
+
+def fresh(n_roads=1, seed=0, **config):
+    sim = Simulation(n_roads, DeepTrafficConfig(**config))
+    sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(seed).random((n_roads, 40)))
+    return sim
+
+
+def clear_road(sim):
+    """Put every car but the ego far behind, off the map (they come back only much later)."""
+    sim.y[:, 1:] = 760.0
+    sim.x[:, 1:] = sim.tx[:, 1:] = 4.0
+    sim.lane[:, 1:] = 0
+
+
+def test_settled_cars_never_run_into_each_other_in_the_middle_of_the_road():
+    # The safety system stops a car one patch behind another and never lets it drive faster
+    # than a car within 4 patches (at the speed that car had this frame: a car braking in a
+    # chain can lose a few px), so cars settled in one lane never run into each other by more
+    # than a patch. (The original does let cars overlap where it does not look: re-spawned cars
+    # are placed without a check, and the safety system reads nothing above the top of the
+    # map; such overlaps start at the map's edges, so we look at rows 5..60 only.)
+    sim = fresh(40)
+    # Placement can put a car right ahead of the ego, overlapping it (the ego's spawn block
+    # starts at its own top patch): overlaps present at the start are carried on.
+    before = ((np.abs(sim.x[:, :, None] - sim.x[:, None, :]) < 20)
+              & (np.abs(sim.y[:, :, None] - sim.y[:, None, :]) < 30))
+    upper = np.triu(np.ones((20, 20), dtype=bool), 1)
+    new_overlaps = checked = deep = 0
+    with np.errstate(all="ignore"):
+        for _ in range(1500):
+            sim.frame(NO_ACTION)
+            y = sim.y
+            settled = sim.x == sim.tx
+            same = ((sim.lane[:, :, None] == sim.lane[:, None, :])
+                    & settled[:, :, None] & settled[:, None, :] & upper)
+            middle = (y > 50) & (y < 600)
+            pair = same & middle[:, :, None] & middle[:, None, :]
+            dy = np.abs(y[:, :, None] - y[:, None, :])
+            overlap = pair & (dy < 30)
+            new_overlaps += np.count_nonzero(overlap & ~before)
+            deep += np.count_nonzero(pair & ~before & (dy < 20))
+            checked += np.count_nonzero(pair)
+            # Pairs that overlap anywhere, settled or not, may carry that overlap on.
+            before = (np.abs(sim.x[:, :, None] - sim.x[:, None, :]) < 20) & (dy < 30)
+    assert checked > 10000
+    assert deep == 0
+    assert new_overlaps <= 1e-5 * checked, (new_overlaps, checked)
+
+
+def test_safety_system_stops_one_patch_behind_and_follows_within_four():
+    sim = fresh()
+    clear_road(sim)
+    sim.x[0, 5] = sim.tx[0, 5] = 64.0
+    sim.lane[0, 5] = 3
+    sim.y[0, 5] = sim.y[0, 0] - 100  # a white car 10 patches ahead of the ego, same lane
+    sim.a[0, 5] = 1.0
+    for _ in range(60):
+        sim.frame(NO_ACTION)
+        gap = sim.y[0, 0] - sim.y[0, 5]
+        rows_ahead = [int(np.floor((sim.y[0, 0] - 10 * d) / 10)) for d in (1, 2, 3, 4)]
+        white_rows = range(int(np.floor(sim.y[0, 5] / 10)), int(np.floor(sim.y[0, 5] / 10)) + 4)
+        hit = [d for d, row in zip((1, 2, 3, 4), rows_ahead) if row in white_rows]
+        if hit:  # c = min(2, 0.5*(d-1), v/a) for the nearest occupied cell d
+            v = 2.0 * sim.a[0, 5] if sim.frames_done > 1 else 1.0 * sim.a[0, 5]
+            assert sim.c[0, 0] == min(2.0, 0.5 * (hit[0] - 1), v / sim.a[0, 0])
+        else:
+            assert sim.c[0, 0] == 2.0
+        assert gap > 20, "the ego drove into the car ahead"
+    # The ego (80 mph) caught up and now follows at the white car's speed, 40 mph.
+    assert sim.c[0, 0] * sim.a[0, 0] == pytest.approx(2.0 * sim.a[0, 5])
+
+
+def test_lane_change_takes_30_frames_and_is_refused_when_blocked():
+    sim = fresh()
+    clear_road(sim)
+    sim.frame(NO_ACTION)
+    sim.try_lane_change(np.array([0]), np.array([0]), -1)  # ego, left, free road
+    assert sim.lane[0, 0] == 2
+    xs = []
+    for _ in range(35):
+        sim.frame(NO_ACTION)
+        xs.append(sim.x[0, 0])
+    # 20 px in 30 steps of 20/30 px; float64 rounding leaves it 1e-14 px short after 30
+    # frames, and the 31st frame snaps it onto the lane.
+    assert abs(xs[28] - 44) > 0.6 and abs(xs[29] - 44) < 1e-9
+    assert xs[30] == 44.0 and sim.x[0, 0] == sim.tx[0, 0]
+    assert all(b < a for a, b in zip(xs[:29], xs[1:30]))  # noqa: RUF007
+    # Now block lane 1 next to the ego with a white car and try again: refused.
+    sim.x[0, 7] = sim.tx[0, 7] = 24.0
+    sim.lane[0, 7], sim.y[0, 7] = 1, sim.y[0, 0]
+    sim.frame(NO_ACTION)
+    sim.try_lane_change(np.array([0]), np.array([0]), -1)
+    assert sim.lane[0, 0] == 2
+    # Off the road counts as blocked: from lane 0 nobody turns left.
+    sim.lane[0, 0], sim.x[0, 0], sim.tx[0, 0] = 0, 4.0, 4.0
+    sim.frame(NO_ACTION)
+    sim.try_lane_change(np.array([0]), np.array([0]), -1)
+    assert sim.lane[0, 0] == 0
+
+
+def test_lane_change_is_refused_while_between_lanes():
+    sim = fresh()
+    clear_road(sim)
+    sim.frame(NO_ACTION)
+    sim.try_lane_change(np.array([0]), np.array([0]), 1)
+    sim.frame(NO_ACTION)  # now 20/30 px on the way to lane 4
+    sim.try_lane_change(np.array([0]), np.array([0]), 1)
+    assert sim.lane[0, 0] == 4
+
+
+def test_learning_input_layout_and_scaling():
+    # lanes_side 1, patches_ahead 10, patches_behind 2: 3 x 12 values, row-major from the
+    # farthest patch ahead; empty 1.0, a car's speed / 100, off the road 0.
+    sim = fresh(lanes_side=1, patches_ahead=10, patches_behind=2)
+    clear_road(sim)
+    sim.frame(NO_ACTION)
+    sim.x[0, 0] = sim.tx[0, 0] = 4.0  # the ego in lane 0: lane offset -1 is off the road
+    sim.lane[0, 0] = 0
+    sim.x[0, 9] = sim.tx[0, 9] = 24.0  # a white car in lane 1, 6 patches ahead
+    sim.lane[0, 9] = 1
+    sim.y[0, 9] = np.floor(sim.y[0, 0] / 10) * 10 - 60
+    sim.frame(NO_ACTION)
+    sim.y[0, 9] = np.floor(sim.y[0, 0] / 10) * 10 - 60  # pin it to whole patches
+    sim.frame(NO_ACTION)
+    inputs, _ = sim.ego_decision_inputs()
+    grid = inputs.reshape(12, 3)  # (h + A, g + L)
+    assert (grid[:, 0] == 0).all()  # off the road
+    top = int(np.floor(sim.y[0, 0] / 10))
+    white_rows = [int(np.floor((sim.y[0, 9] + dy) / 10)) - top + 10 for dy in (0, 10, 20, 30)]
+    assert white_rows == [4, 5, 6, 7]
+    assert np.allclose(grid[white_rows, 2], sim.c[0, 9] * sim.a[0, 9] / 100, rtol=0, atol=0.021)
+    assert (grid[white_rows, 2] < 0.05).all()
+    others = np.delete(np.arange(12), white_rows)
+    assert (grid[others, 2] == 1.0).all()
+    # The ego's own cells (rows 10, 11: its top and the patch below) hold its speed / 100.
+    assert grid[10, 1] == pytest.approx(sim.c[0, 0] * sim.a[0, 0] / 100)
+    assert (grid[:10, 1] == 1.0).all()
+
+
+def test_same_seed_same_trajectory_and_independent_of_batch_size():
+    a, b = fresh(3, seed=4), fresh(3, seed=4)
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    for _ in range(300):
+        a.frame(lambda x: rng_a.integers(0, 5, len(x)))
+        b.frame(lambda x: rng_b.integers(0, 5, len(x)))
+    assert np.array_equal(a.y, b.y) and np.array_equal(a.a, b.a)
+    # A road's trajectory does not depend on the other roads simulated with it.
+    draws = np.random.default_rng(4).random((3, 40))
+    alone = Simulation(1)
+    alone.reset([2], draws[1:2])
+    together = Simulation(3)
+    together.reset([1, 2, 3], draws)
+    for _ in range(600):
+        alone.frame(lambda x: np.full(len(x), 3))
+        together.frame(lambda x: np.full(len(x), 3))
+    assert np.array_equal(alone.y[0], together.y[1]) and alone.v[0] == together.v[1]
+
+
+def test_stamps_of_overlapping_cars_keep_the_later_car():
+    sim = fresh()
+    clear_road(sim)
+    for car in (4, 11):  # two cars on top of each other in lane 2
+        sim.x[0, car] = sim.tx[0, car] = 44.0
+        sim.lane[0, car], sim.y[0, car] = 2, 300.0
+    sim.frame(NO_ACTION)
+    pr, pc = sim._pr, sim._pc
+    row = int(np.floor(sim.y[0, 4] / 10)) + 1
+    assert sim._occ[0, pr + row, pc + 2] == 11
+    assert sim._occ[0, pr + 5, pc + 5] == EMPTY
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"patches_ahead": -1}, "patches_ahead"),
+    ({"other_agents": 10}, "other_agents"),
+    ({"lanes_side": 1.5}, "lanes_side"),
+    ({"patches_ahead": 0, "patches_behind": 0}, "at least 1"),
+])
+def test_bad_configuration_raises_a_clear_error(kwargs, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        DeepTrafficConfig(**kwargs)
+
+
+def test_bad_policies_and_actions_raise_clear_errors():
+    with pytest.raises(ValueError, match="actions must be 0..4"):
+        evaluate(lambda x: np.full(len(x), 5), runs=1, frames=2)
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        evaluate(lambda x: np.zeros((len(x), 2), dtype=int), runs=1, frames=2)
+    with pytest.raises(ValueError, match="integer"):
+        evaluate(7, runs=1, frames=2)
+    with pytest.raises(ValueError, match="mode"):
+        evaluate(0, runs=1, frames=2, mode="quick")
+    with pytest.raises(ValueError, match="runs"):
+        evaluate(0, runs=0)
+    ds = DecisionSim(2, frames=60)
+    ds.reset([1, 2])
+    with pytest.raises(ValueError, match="actions must be 0..4"):
+        ds.step(np.array([[0], [-1]]))
+    with pytest.raises(ValueError, match=r"shape \(n_roads, n_agents\)"):
+        ds.step(np.zeros((3, 1), dtype=int))
+
+
+def test_decision_api_rewards_and_speeds_are_the_games():
+    ds = DecisionSim(2, DeepTrafficConfig(other_agents=2), frames=100)
+    obs = ds.reset([5, 6], draw_seed=1)
+    assert obs.shape == (2, 3, 30)
+    obs, reward, speeds, done = ds.step(np.array([[1, 0, 2], [3, 4, 0]]))
+    assert speeds.shape == (2, 3, 30) and not done
+    # The reward is (sum of c*a over the 30 frames - 60) / 20, i.e. 0.075 * mean mph - 3:
+    # the ego and agent 1 drive free at 80 and 68 mph.
+    assert reward[0, 0] == 3.0 and reward[0, 1] == pytest.approx(0.075 * 68 - 3)
+    assert np.allclose(speeds[0, 0], 80.0)
+    steps = 1
+    while not done:
+        obs, reward, speeds, done = ds.step(np.zeros((2, 3), dtype=int))
+        steps += 1
+    assert steps == 4 and speeds.shape[2] == 10  # 100 frames: 30 + 30 + 30 + 10
+
+
+def test_no_action_with_other_agents_is_the_original_game():
+    # With "no action" nothing differs from the original's multi-agent game: the extra red
+    # cars keep 68 mph gas, and the run score averages the red cars.
+    res = evaluate(0, runs=2, frames=300, other_agents=3)
+    sim = Simulation(1, DeepTrafficConfig(other_agents=3))
+    assert sim.n_red == 4
+    assert res.per_run_scores.shape == (2,) and (res.per_run_scores > 20).all()
+
+
+def _convnetjs_forward(net, x):
+    """ConvNetJS's forward pass, transcribed loop by loop (independent of policy.py)."""
+    acts = list(x)
+    for layer in net["layers"][1:]:
+        kind = layer["layer_type"]
+        if kind == "fc":
+            out = []
+            for i, f in enumerate(layer["filters"]):
+                a = 0.0
+                for d in range(len(acts)):
+                    a += acts[d] * f["w"][str(d)]
+                a += layer["biases"]["w"][str(i)]
+                out.append(a)
+            acts = out
+        elif kind == "relu":
+            acts = [0.0 if v < 0 else v for v in acts]
+    return acts
+
+
+def test_convnetjs_network_gives_the_originals_outputs():
+    path = FIXTURES / "trained_net_default.json"
+    raw = json.loads(path.read_text())
+    net = from_convnetjs(path)
+    inputs = np.random.default_rng(0).choice([0.0, 1.0, 0.016, 0.023, 0.032, 0.04], (64, 30))
+    values = net.values(inputs)
+    for row, v in zip(inputs, values):
+        assert list(v) == _convnetjs_forward(raw, row)  # bit for bit
+    assert list(net(inputs)) == [int(np.argmax(_convnetjs_forward(raw, r))) for r in inputs]
+    with pytest.raises(ValueError, match="30 inputs"):
+        evaluate(path, runs=1, frames=2, patches_ahead=5)
