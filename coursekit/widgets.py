@@ -4,6 +4,10 @@
   the optimal policy and values of a grid world (:func:`optimal_policy_figure`).
 * :func:`sweep_player`: a slider and a play button over the sweeps of value iteration, showing
   the values and the greedy policy after k sweeps (:func:`sweep_figure`).
+* :func:`q_learning_player`: a slider and a play button over the episodes of a learning run,
+  showing Q after k episodes as four triangles per cell with the greedy arrows, and the return
+  of every episode so far (:func:`q_learning_figure`); its static picture is a strip of a few
+  episodes (:func:`q_learning_filmstrip`).
 
 Both return an ipywidgets widget, live in Jupyter. Where no widget frontend runs (a notebook
 executed by nbconvert, nbclient or nbval, or viewed on GitHub or nbviewer) the same output shows
@@ -18,12 +22,14 @@ import io
 
 import ipywidgets as widgets
 import matplotlib.pyplot as plt
+import numpy as np
 from IPython.display import Image, display
 
 from coursekit.mdp import NotConvergingError, q_values, value_iteration
-from coursekit.plots import plot_convergence, plot_gridworld
+from coursekit.plots import plot_convergence, plot_gridworld, plot_q_values
 
-__all__ = ["optimal_policy_figure", "policy_explorer", "sweep_figure", "sweep_player"]
+__all__ = ["optimal_policy_figure", "policy_explorer", "q_learning_figure", "q_learning_filmstrip",
+           "q_learning_player", "sweep_figure", "sweep_player"]
 
 
 class LiveFigure(widgets.VBox):
@@ -31,26 +37,33 @@ class LiveFigure(widgets.VBox):
 
     ``draw`` returns a matplotlib Figure; it is redrawn whenever a control changes. Each
     drawing is rendered once, to a PNG that the Output shows and that also stands in for the
-    whole widget where no widget frontend runs.
+    whole widget where no widget frontend runs. ``fallback`` (optional) is a function
+    returning another Figure to stand in instead, for example several settings side by side.
     """
 
-    def __init__(self, draw, controls: dict, header=None):
+    def __init__(self, draw, controls: dict, header=None, fallback=None):
         self.draw, self.controls, self.png = draw, controls, b""
+        self.fallback_png = _png(fallback()) if fallback is not None else None
         output = widgets.interactive_output(self._show, controls)  # draws once right away
         super().__init__([header or widgets.VBox(list(controls.values())), output])
 
     def _show(self, **values):
-        fig = self.draw(**values)
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
-        plt.close(fig)
-        self.png = buffer.getvalue()
+        self.png = _png(self.draw(**values))
         display(Image(self.png))
 
     def _repr_mimebundle_(self, **kwargs):
         bundle = super()._repr_mimebundle_(**kwargs)
-        bundle["image/png"] = base64.b64encode(self.png).decode("ascii")
+        png = self.fallback_png if self.fallback_png is not None else self.png
+        bundle["image/png"] = base64.b64encode(png).decode("ascii")
         return bundle
+
+
+def _png(fig) -> bytes:
+    """A Figure as PNG bytes (the figure is closed)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return buffer.getvalue()
 
 
 def _slider(description, low, high, step, value, fmt):
@@ -128,3 +141,158 @@ def sweep_player(world, gamma=1.0, states=None, labels=None):
     widgets.jslink((play, "value"), (k, "value"))
     return LiveFigure(lambda k: sweep_figure(world, history, k, gamma, states, labels),
                       {"k": k}, header=widgets.HBox([play, k]))
+
+
+# ----------------------------------------------------------------------------------------------
+# Q-learning, episode by episode
+# ----------------------------------------------------------------------------------------------
+# (dx, dy) of the actions up, right, down, left in plot coordinates (row 0 on top).
+_DIRECTIONS = np.array([(0, -1), (1, 0), (0, 1), (-1, 0)])
+
+
+def _check_snapshots(world, snapshots, returns):
+    snapshots = np.asarray(snapshots, dtype=np.float64)
+    returns = np.asarray(returns, dtype=np.float64)
+    if snapshots.ndim != 3 or snapshots.shape[1:] != (world.n_states, 4):
+        raise ValueError(f"snapshots must have shape (episodes + 1, {world.n_states}, 4): "
+                         f"snapshots[k] = Q after k episodes; got {snapshots.shape}")
+    if returns.shape != (len(snapshots) - 1,):
+        raise ValueError(f"returns must have one entry per episode, shape "
+                         f"({len(snapshots) - 1},), got {returns.shape}")
+    return snapshots, returns
+
+
+def _draw_greedy_arrows(ax, world, Q):
+    """Arrows for the greedy actions of ``Q`` on a :func:`plot_q_values` picture: one centred
+    arrow where one action is best; where several tie, one short arrow per tied action from the
+    centre (all four before a state has been tried)."""
+    for s, (row, col) in enumerate(world.cells):
+        if world.terminal[s] or world.layout[row][col] == "C":
+            continue
+        best = np.flatnonzero(Q[s] >= Q[s].max() - 1e-9)
+        single = len(best) == 1
+        for action in best:
+            dx, dy = _DIRECTIONS[action]
+            if single:  # centred, 0.2 cells long: clear of the numbers in the triangles
+                x, y, length = col - 0.1 * dx, row - 0.1 * dy, 0.2
+            else:
+                x, y, length = col + 0.02 * dx, row + 0.02 * dy, 0.1
+            ax.arrow(x, y, length * dx, length * dy, width=0.028 if single else 0.018,
+                     head_width=0.11 if single else 0.07, head_length=0.08 if single else 0.05,
+                     length_includes_head=True, color="black", zorder=3)
+
+
+def _plot_returns(ax, returns, k, window, v_start, marks=(), ylim=None):
+    """Returns of episodes 1..k (dots) and their running mean, on axes sized for all episodes."""
+    n = len(returns)
+    episodes = np.arange(1, n + 1)
+    shown = returns[:k]
+    ax.plot(episodes[:k], shown, ".", color="tab:blue", alpha=0.35, markersize=4,
+            label="return of each episode")
+    if k:
+        cumulative = np.cumsum(np.insert(shown, 0, 0.0))
+        start = np.maximum(np.arange(1, k + 1) - window, 0)
+        running = (cumulative[1:] - cumulative[start]) / (np.arange(1, k + 1) - start)
+        ax.plot(episodes[:k], running, color="tab:blue", linewidth=2,
+                label=f"mean of the last {window}")
+    if v_start is not None:
+        ax.axhline(v_start, color="black", linestyle="--", linewidth=1,
+                   label=f"V*(start) = {v_start:.3f}")
+    for mark in marks:
+        ax.axvline(mark, color="tab:red", linewidth=1.5, alpha=0.6)
+    if ylim is None:
+        low, high = np.nanmin(returns), np.nanmax(returns)
+        pad = 0.05 * (high - low) + 1e-9
+        ylim = (low - pad, high + pad)
+    ax.set_xlim(0, n + 1)
+    ax.set_ylim(*ylim)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return (sum of rewards)")
+    ax.legend(loc="lower right", fontsize="small")
+
+
+def q_learning_figure(world, snapshots, returns, k, v_start=None, window=10, ylim=None,
+                      title=None):
+    """Q after ``k`` episodes (left) and the return of every episode so far (right).
+
+    Args:
+        world: a :class:`~coursekit.gridworld.GridWorld` with 4 actions.
+        snapshots: (episodes + 1, S, 4) array; ``snapshots[k]`` is Q after k episodes
+            (``snapshots[0]`` the initial Q).
+        returns: (episodes,) array; ``returns[i]`` is the return of episode i + 1.
+        k: the episode to show, 0 .. episodes.
+        v_start: optional reference line on the returns, e.g. ``V*(start)``.
+        window: the running mean of the returns is over this many episodes.
+        ylim: optional (low, high) of the returns axis (default: all returns); a few very
+            long early episodes can otherwise squash the curve.
+        title: optional title of the left panel.
+
+    Left: :func:`~coursekit.plots.plot_q_values` with the greedy actions as arrows (all tied
+    actions where several are best). Right: returns of episodes 1..k and their running mean;
+    the axes are fixed to all episodes, so stepping k draws the curve as learning proceeds.
+    Works for Q tables from any method (Q-learning, SARSA, ...).
+    """
+    snapshots, returns = _check_snapshots(world, snapshots, returns)
+    k = int(k)
+    if not 0 <= k < len(snapshots):
+        raise ValueError(f"k must be in 0..{len(snapshots) - 1}, got {k}")
+    fig, (q_ax, r_ax) = plt.subplots(1, 2, figsize=(12, 4.6), width_ratios=[1, 1.1],
+                                     layout="constrained")
+    plot_q_values(world, snapshots[k], ax=q_ax,
+                  title=title or f"Q after {k} episode{'s' * (k != 1)} (arrows: greedy)")
+    _draw_greedy_arrows(q_ax, world, snapshots[k])
+    _plot_returns(r_ax, returns, k, window, v_start, ylim=ylim)
+    r_ax.set_title(f"episode {k}: return {returns[k - 1]:+.2f}" if k else
+                   "no episode yet")
+    return fig
+
+
+def q_learning_filmstrip(world, snapshots, returns, episodes=None, v_start=None, window=10,
+                         ylim=None):
+    """Q after a few episodes side by side (top) above the returns of all episodes (bottom).
+
+    The static picture of :func:`q_learning_player`. ``episodes`` are the k to show (default:
+    0, 1, 10% and 100% of the run); red lines on the returns mark them.
+    """
+    snapshots, returns = _check_snapshots(world, snapshots, returns)
+    n = len(returns)
+    if episodes is None:
+        episodes = sorted({0, 1, max(1, n // 10), n})
+    episodes = [int(k) for k in episodes]
+    if any(not 0 <= k <= n for k in episodes):
+        raise ValueError(f"episodes must lie in 0..{n}, got {episodes}")
+    cols = len(episodes)
+    cell = 1.2  # inches: room for the numbers in the triangles next to the arrows
+    panel_w, panel_h = cell * world.shape[1] + 0.3, cell * world.shape[0] + 0.4
+    fig = plt.figure(figsize=(cols * panel_w, panel_h + 3.2), layout="constrained")
+    grid = fig.add_gridspec(2, cols, height_ratios=[panel_h, 3.2])
+    for i, k in enumerate(episodes):
+        ax = fig.add_subplot(grid[0, i])
+        plot_q_values(world, snapshots[k], ax=ax, title=f"after {k} episode{'s' * (k != 1)}")
+        _draw_greedy_arrows(ax, world, snapshots[k])
+    r_ax = fig.add_subplot(grid[1, :])
+    _plot_returns(r_ax, returns, n, window, v_start, marks=[k for k in episodes if k], ylim=ylim)
+    r_ax.set_title("return of every episode (red lines: the episodes shown above)")
+    return fig
+
+
+def q_learning_player(world, snapshots, returns, v_start=None, window=10, ylim=None,
+                      episodes=None, interval=1000):
+    """A slider (and play button) over k = 0 .. episodes, drawing :func:`q_learning_figure`.
+
+    ``snapshots[k]`` is Q after k episodes and ``returns[i]`` the return of episode i + 1, for
+    example recorded by a hand-written Q-learning loop. The play button advances one episode
+    every ``interval`` milliseconds (drawing one takes a few tenths of a second). Where no
+    widget frontend runs, the picture is :func:`q_learning_filmstrip` at ``episodes``.
+    """
+    snapshots, returns = _check_snapshots(world, snapshots, returns)
+    n = len(returns)
+    k = widgets.IntSlider(value=0, min=0, max=n, description="episodes k",
+                          continuous_update=False, layout={"width": "40em"})
+    play = widgets.Play(value=0, min=0, max=n, interval=interval)
+    widgets.jslink((play, "value"), (k, "value"))
+    return LiveFigure(
+        lambda k: q_learning_figure(world, snapshots, returns, k, v_start, window, ylim),
+        {"k": k}, header=widgets.HBox([play, k]),
+        fallback=lambda: q_learning_filmstrip(world, snapshots, returns, episodes, v_start,
+                                              window, ylim))
