@@ -1,4 +1,5 @@
-"""The ``coursekit`` command line: ``coursekit demo``, ``coursekit assign``, ``coursekit grade``."""
+"""The ``coursekit`` command line: ``coursekit demo``, ``coursekit assign``, ``coursekit grade``,
+``coursekit deeptraffic watch|evaluate``."""
 
 from __future__ import annotations
 
@@ -51,9 +52,109 @@ def _grade(args) -> int:
     return 0
 
 
+def _deeptraffic_policy(text: str):
+    """POLICY on the command line: an action number 0..4 or a ConvNetJS .json file."""
+    from pathlib import Path
+
+    if text.strip().lstrip("-").isdigit():
+        action = int(text)
+        if not 0 <= action <= 4:
+            raise ValueError(f"a constant policy is an action 0..4 (0 no action, 1 accelerate, "
+                             f"2 decelerate, 3 left, 4 right), got {action}")
+        return action
+    if not Path(text).is_file():
+        raise FileNotFoundError(f"POLICY must be an action 0..4 or a ConvNetJS .json file; "
+                                f"no such file: {text}")
+    from coursekit.deeptraffic import from_convnetjs
+
+    return from_convnetjs(text)
+
+
+def _deeptraffic_config(args):
+    from coursekit.deeptraffic import DeepTrafficConfig
+
+    return DeepTrafficConfig(lanes_side=args.lanes_side, patches_ahead=args.patches_ahead,
+                             patches_behind=args.patches_behind, other_agents=args.other_agents)
+
+
+def _deeptraffic_watch(args) -> int:
+    from coursekit.deeptraffic.render import check_overlay, save_gif
+
+    try:
+        overlay = check_overlay(args.overlay)
+        policy = _deeptraffic_policy(args.policy)
+        config = _deeptraffic_config(args)
+        path = save_gif(policy, args.out, frames=args.frames, overlay=overlay, seed=args.seed,
+                        every=args.every, config=config)
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path} ({args.frames} frames of run {args.seed}, one picture every "
+          f"{args.every} frames, overlay {overlay or 'none'})")
+    return 0
+
+
+def _deeptraffic_evaluate(args) -> int:
+    from coursekit.deeptraffic import evaluate
+
+    try:
+        policy = _deeptraffic_policy(args.policy)
+        config = _deeptraffic_config(args)
+        result = evaluate(policy, runs=args.runs, frames=args.frames, mode=args.mode,
+                          config=config, seed=args.seed, progress=args.progress)
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"score {result.score:.2f} mph  (mean {result.mean:.2f}, run-to-run std "
+          f"{result.std:.2f}, score noise +-{result.score_noise:.2f}; {result.runs} runs x "
+          f"{result.frames} frames, {result.mode} mode, {result.seconds:.1f} s)")
+    return 0
+
+
+def _add_deeptraffic(sub) -> None:
+    dt = sub.add_parser("deeptraffic", help="DeepTraffic: watch a policy drive, evaluate it")
+    dsub = dt.add_subparsers(dest="deeptraffic_command", required=True)
+    policy_help = "an action 0..4 (0 no action, 1 accelerate, 2 decelerate, 3 left, 4 right) " \
+                  "or a ConvNetJS network file (Net.toJSON() from the course website)"
+
+    def game_options(p):
+        g = p.add_argument_group("game parameters (must match the network's input)")
+        g.add_argument("--lanes-side", type=int, default=1, help="lanesSide (default 1)")
+        g.add_argument("--patches-ahead", type=int, default=10, help="patchesAhead (default 10)")
+        g.add_argument("--patches-behind", type=int, default=0,
+                       help="patchesBehind (default 0)")
+        g.add_argument("--other-agents", type=int, default=0, help="otherAgents 0..9 (default 0)")
+
+    watch = dsub.add_parser("watch", help="write a GIF of a policy driving")
+    watch.add_argument("policy", help=policy_help)
+    watch.add_argument("--out", required=True, help="output file, e.g. drive.gif")
+    watch.add_argument("--frames", type=int, default=300,
+                       help="simulated frames (30 a second; default 300)")
+    watch.add_argument("--every", type=int, default=2,
+                       help="frames per picture (default 2: a 15 fps GIF in real time)")
+    watch.add_argument("--overlay", default="none",
+                       choices=["none", "learning-input", "safety-system", "full-map"],
+                       help="road overlay (default none)")
+    watch.add_argument("--seed", type=int, default=1, help="run number of the road (default 1)")
+    game_options(watch)
+    watch.set_defaults(func=_deeptraffic_watch)
+
+    ev = dsub.add_parser("evaluate", help="score a policy as the course website did")
+    ev.add_argument("policy", help=policy_help)
+    ev.add_argument("--runs", type=int, default=500, help="runs (default 500)")
+    ev.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
+    ev.add_argument("--mode", choices=["fast", "exact"], default="fast",
+                    help="fast: independent roads at once (default); exact: the original's "
+                         "chained runs, run for run")
+    ev.add_argument("--seed", type=int, default=0, help="fast mode's constructor draws")
+    ev.add_argument("--progress", action="store_true", help="show a progress bar")
+    game_options(ev)
+    ev.set_defaults(func=_deeptraffic_evaluate)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="coursekit", description="Reinforcement learning course kit: demos, labs, grading."
+        prog="coursekit", description="Reinforcement learning course kit: demos, labs, grading, DeepTraffic."
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -84,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run without bubblewrap even where it is available")
     grade.set_defaults(func=_grade)
+
+    _add_deeptraffic(sub)
     return parser
 
 

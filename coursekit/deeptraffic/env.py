@@ -7,6 +7,8 @@ per decision (30 frames), the game's reward ``(sum of c*a over the 30 frames - 6
 Episodes are truncated after ``frames`` frames (default 2000, one evaluation run), never
 terminated (DeepTraffic has no crashes). ``info["speeds_mph"]`` holds the ego's speed in every
 frame of the step; the last step's info has ``info["score"]``, the run's score.
+``render_mode="rgb_array"`` renders the road with ``coursekit.deeptraffic.render`` (set
+``env.render_overlay`` to "learning input", "safety system" or "full map" for an overlay).
 
 ``DeepTrafficVectorEnv`` runs ``num_envs`` roads in one ``DecisionSim`` (all roads step in one
 numpy call per frame). All roads start and end together; it autoresets on the step after the
@@ -72,7 +74,7 @@ class _Episodes:
 class DeepTrafficEnv(gym.Env):
     """One DeepTraffic road; the agent drives the ego car (see the module docstring)."""
 
-    metadata = {"render_modes": [], "render_fps": 30}  # rendering: not written yet
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(self, config: DeepTrafficConfig | None = None, frames: int = 2000,
                  other_policy=0, render_mode: str | None = None, **config_kwargs):
@@ -80,10 +82,10 @@ class DeepTrafficEnv(gym.Env):
         self.config = self._episodes.decisions.config
         self.observation_space = _observation_space(self.config)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        if render_mode is not None:
-            raise ValueError(f"rendering is not available yet: render_mode must be None, "
-                             f"got {render_mode!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
+        self.render_overlay = None  # None, "learning input", "safety system" or "full map"
 
     @property
     def simulation(self):
@@ -106,7 +108,13 @@ class DeepTrafficEnv(gym.Env):
         return obs[0, 0].copy(), float(reward[0, 0]), False, done, info
 
     def render(self):
-        return None
+        """With ``render_mode="rgb_array"``: the road as an RGB uint8 array (640, 192, 3), see
+        ``coursekit.deeptraffic.render`` (overlay: ``self.render_overlay``, default None)."""
+        if self.render_mode != "rgb_array":
+            return None
+        from coursekit.deeptraffic.render import frame_image
+
+        return frame_image(self.simulation, overlay=self.render_overlay)
 
 
 class DeepTrafficVectorEnv(VectorEnv):
