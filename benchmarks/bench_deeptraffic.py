@@ -4,6 +4,12 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/bench_deeptraffic.py            # everything (several minutes)
     .venv/bin/python benchmarks/bench_deeptraffic.py --quick    # small sizes, a smoke test
+    .venv/bin/python benchmarks/bench_deeptraffic.py --baseline DIR  # also time an older copy
+
+``--baseline DIR`` times the speed part a second time, in a subprocess that imports the
+``coursekit`` package found in DIR (for instance a copy of the code before an optimisation),
+and prints both and their ratios: on a shared, noisy machine ratios measured in one run say more
+than absolute times.
 
 What it measures
 ----------------
@@ -26,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -69,39 +76,80 @@ def timed(fn):
     return result, time.process_time() - cpu, time.perf_counter() - wall
 
 
+def speeds(quick: bool) -> dict:
+    """The speed measurements (CPU seconds and road-frames/s of this process's coursekit)."""
+    runs, frames = (10, 300) if quick else (500, 2000)
+    out = {}
+    for n_roads in (1, 64, 500):
+        n_frames = (50 if quick else 1000) if n_roads > 1 else (200 if quick else 5000)
+        out[f"fps {n_roads}"] = frames_per_second(n_roads, n_frames)
+    net = FIXTURES / "trained_net_default.json"
+    for what, policy, mode in (("fast, constant 0", 0, "fast"),
+                               ("fast, default network", net, "fast"),
+                               ("exact, constant 0", 0, "exact")):
+        res, cpu, wall = timed(lambda: evaluate(policy, runs=runs, frames=frames, mode=mode))
+        out[what] = (res.score, res.mean, cpu, wall)
+    return out
+
+
+def baseline_speeds(directory: str, quick: bool) -> dict:
+    """``speeds`` of the coursekit package in ``directory``, measured in a subprocess."""
+    env = dict(os.environ, PYTHONPATH=str(Path(directory).resolve()))
+    args = [sys.executable, str(Path(__file__).resolve()), "--speeds-json"] + (["--quick"] if quick else [])
+    code = ("import sys, coursekit; print(coursekit.__file__, file=sys.stderr)")
+    where = subprocess.run([sys.executable, "-c", code], env=env, cwd=directory,
+                           capture_output=True, text=True, check=True).stderr.strip()
+    print(f"baseline: {where}")
+    done = subprocess.run(args, env=env, cwd=directory, capture_output=True, text=True,
+                          check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, a smoke test")
+    parser.add_argument("--baseline", metavar="DIR",
+                        help="also time the coursekit package in DIR (before/after)")
+    parser.add_argument("--speeds-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     quick = args.quick
+    if args.speeds_json:  # the baseline subprocess
+        print(json.dumps(speeds(quick)))
+        return 0
     runs, frames = (10, 300) if quick else (500, 2000)
     ok = True
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"DeepTraffic benchmark ({'quick' if quick else 'full'}), {os.cpu_count()} cores, "
           f"load average {load:.1f}")
+    before = baseline_speeds(args.baseline, quick) if args.baseline else None
+    now = speeds(quick)
 
     print("\nSimulation.frame, constant policy")
-    print(f"{'roads':>6} {'road-frames/s (cpu)':>20} {'(wall)':>10}")
+    print(f"{'roads':>6} {'road-frames/s (cpu)':>20} {'(wall)':>10}"
+          + (f" {'before (cpu)':>13} {'speed-up':>9}" if before else ""))
     for n_roads in (1, 64, 500):
-        n_frames = (50 if quick else 1000) if n_roads > 1 else (200 if quick else 5000)
-        cpu_rate, wall_rate = frames_per_second(n_roads, n_frames)
-        print(f"{n_roads:>6} {cpu_rate:>20,.0f} {wall_rate:>10,.0f}")
+        cpu_rate, wall_rate = now[f"fps {n_roads}"]
+        line = f"{n_roads:>6} {cpu_rate:>20,.0f} {wall_rate:>10,.0f}"
+        if before:
+            old = before[f"fps {n_roads}"][0]
+            line += f" {old:>13,.0f} {cpu_rate / old:>8.2f}x"
+        print(line)
 
     print(f"\nEvaluation {runs} runs x {frames} frames "
           f"(original: about {ORIGINAL_SECONDS:.0f} s for 500 x 2000)")
-    print(f"{'what':<34} {'score':>6} {'mean':>7} {'cpu s':>7} {'wall s':>7} {'target':>8}")
-
-    def row(what, res, cpu, wall, target=None):
-        tgt = f"< {target:.1f}" if target else ""
-        print(f"{what:<34} {res.score:>6.2f} {res.mean:>7.3f} {cpu:>7.1f} {wall:>7.1f} {tgt:>8}")
-
-    res, cpu, wall = timed(lambda: evaluate(0, runs=runs, frames=frames, mode="fast"))
-    row("fast, constant 0", res, cpu, wall, FAST_TARGET)
-    net = FIXTURES / "trained_net_default.json"
-    res, cpu, wall = timed(lambda: evaluate(net, runs=runs, frames=frames, mode="fast"))
-    row("fast, default network", res, cpu, wall, FAST_TARGET)
-    res, cpu, wall = timed(lambda: evaluate(0, runs=runs, frames=frames, mode="exact"))
-    row("exact, constant 0", res, cpu, wall, EXACT_TARGET)
+    print(f"{'what':<34} {'score':>6} {'mean':>7} {'cpu s':>7} {'wall s':>7} {'target':>8}"
+          + (f" {'before':>7} {'speed-up':>9}" if before else ""))
+    for what, target in (("fast, constant 0", FAST_TARGET), ("fast, default network", FAST_TARGET),
+                         ("exact, constant 0", EXACT_TARGET)):
+        score, mean, cpu, wall = now[what]
+        line = f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.1f} {wall:>7.1f} {'< %.1f' % target:>8}"
+        if before:
+            old_score, _, old_cpu, _ = before[what]
+            line += f" {old_cpu:>7.1f} {old_cpu / cpu:>8.2f}x"
+            if old_score != score:
+                line += "  SCORE CHANGED"
+                ok = False
+        print(line)
 
     print("\nExact check against the original (three chains together)")
     results, cpu, wall = timed(lambda: evaluate_many(list(POLICIES.values()), runs=runs,

@@ -73,13 +73,25 @@ SAMPLE_DX = np.array([0.0, 10.0])
 SAMPLE_DY = np.array([0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
 SAFETY_DY = np.array([10.0, 20.0, 30.0, 40.0])  # the safety system looks 1..4 patches ahead
 SAFETY_CAP = np.array([0.0, 0.5, 1.0, 1.5])  # 0.5*(d-1): stop with a car 1 patch ahead
-# The sample offsets of a frame: 7 stamp rows then 4 safety rows (y + these) / 10, and 2 stamp
-# columns then the safety column (x + these) / 20.
-_ROW_OFFSET = np.concatenate([SAMPLE_DY, -SAFETY_DY])
-_COL_OFFSET = np.concatenate([SAMPLE_DX, [7.5]])
+# The sample coordinates of a frame, computed together in one array (car, sample, road):
+# 6 rows floor((y + dy) / 10), for the first and last stamp rows (dy = 0, 30) and the 4 safety
+# rows (dy = -10, ..., -40), then 3 columns floor((x + dx) / 20), for the 2 stamp columns
+# (dx = 0, 10) and the safety column (dx = 7.5).
+#
+# Why only the first and last of the 7 stamp rows: the 7 samples y + 0, 5, ..., 30 are 0.5 row
+# apart, so their floored rows r0 <= ... <= r6 never skip a row: the car covers exactly the
+# rows r0..r6, 3 to 5 of them (usually 4). Rows r0, r0 + 1, r0 + 2, r6 - 1, r6 are always
+# among them and together are all of them, so stamping those 5 rows (a row twice does no harm,
+# it is the same car) marks exactly the cells the original's 7 samples mark, with 2 row floors
+# instead of 7.
+_N_ROW_SAMPLES, _N_COL_SAMPLES = 6, 3
+_ROW_OFFSET_T = np.array([0.0, 30.0, *-SAFETY_DY])[None, :, None]
+_COL_OFFSET_T = np.array([*SAMPLE_DX, 7.5])[None, :, None]
+_DIVISOR_T = np.array([10.0] * _N_ROW_SAMPLES + [20.0] * _N_COL_SAMPLES)[None, :, None]
 _SAFETY_CAP_T = SAFETY_CAP[None, :, None]  # for arrays laid out (car, d, road)
-_ROW_OFFSET_T = _ROW_OFFSET[None, :, None]
-_COL_OFFSET_T = _COL_OFFSET[None, :, None]
+# Below this Park-Miller state a draw U = (state - 1)/(2**31 - 2) is < 0.985 < 0.99, so it
+# cannot trigger a random lane change (see _random_lane_changes).
+_LANE_CHANGE_STATE = int(0.985 * (rng.MODULUS - 1))
 SPAWN_BLOCK = np.arange(-4, 12)  # patches around a placed car where no other car may start
 EGO_BLOCK_PATCH = int(np.floor(EGO_Y / 10 + 4))  # 56
 
@@ -160,10 +172,18 @@ class Simulation:
         self._table_flat = self._table.reshape(-1)
         self._table_base = (self._roads * (EGO_AGAIN + 1))
         self._stamp_codes = np.broadcast_to(
-            np.arange(N_CARS, dtype=np.int8)[:, None, None, None], (N_CARS, 7, 2, R)).copy()
-        self._stamp_index = np.empty((N_CARS, 7, 2, R), dtype=np.intp)
-        self._rows = np.empty((N_CARS, len(_ROW_OFFSET), R))
-        self._cols = np.empty((N_CARS, len(_COL_OFFSET), R))
+            np.arange(N_CARS, dtype=np.int8)[:, None, None, None], (N_CARS, 5, 2, R)).copy()
+        self._stamp_index = np.empty((N_CARS, 5, 2, R), dtype=np.intp)
+        self._stamp_rows = np.empty((N_CARS, 5, R), dtype=np.intp)
+        # Row r (scaled by W) to the stamp rows r0 + 0, 1, 2 and r6 - 1, r6.
+        self._first_rows_t = np.array([0, 1, 2])[None, :, None] * W
+        self._last_rows_t = np.array([-1, 0])[None, :, None] * W
+        self._samples = np.empty((N_CARS, _N_ROW_SAMPLES + _N_COL_SAMPLES, R))
+        # After flooring: rows times W, columns plus the road's base index (one multiply-add).
+        self._scale_t = np.array([W] * _N_ROW_SAMPLES + [1] * _N_COL_SAMPLES,
+                                 dtype=np.float64)[None, :, None]
+        self._shift = np.zeros((1, _N_ROW_SAMPLES + _N_COL_SAMPLES, R))
+        self._shift[:, _N_ROW_SAMPLES:] = self._base
         self._safety_index = np.empty((N_CARS, 4, R), dtype=np.intp)
         # Learning-input offsets: row offsets h = -A..B-1, lane offsets g = -L..L.
         self._in_rows = np.arange(-A, B, dtype=np.float64)
@@ -295,23 +315,28 @@ class Simulation:
         # that a NaN also lands in _respawn, which explains it.
         if not (y.min() >= -68.0 and y.max() <= 768.0):
             self._respawn()
-        # 1.-2. Clear the map and stamp every car. Floored sample coordinates: rows
-        # (y + 0, 5, ..., 30)/10 of the stamps then (y - 10*d)/10 of the safety system, scaled
-        # by the map width W; columns (x + 0, 10)/20 of the stamps then (x + 7.5)/20 of the
-        # safety system, shifted to the road's cells. A flat cell index is a row plus a column.
+        # 1.-2. Clear the map and stamp every car. Floored sample coordinates (see _ROW_OFFSET_T):
+        # rows (y + 0, 30)/10 of the stamps then (y - 10*d)/10 of the safety system, scaled by
+        # the map width W; columns (x + 0, 10)/20 of the stamps then (x + 7.5)/20 of the safety
+        # system, shifted to the road's cells. A flat cell index is a row plus a column.
         # Arrays here are laid out (car, sample, road): the road axis innermost keeps numpy's
-        # loops long for many roads, and within a road the cars stay in order.
-        rows = np.add(y.T[:, None, :], _ROW_OFFSET_T, out=self._rows)
-        rows /= 10
-        np.floor(rows, out=rows)
-        rows *= self._W
-        rows_t = rows.astype(np.intp)
-        cols = np.add(x.T[:, None, :], _COL_OFFSET_T, out=self._cols)
-        cols /= 20
-        np.floor(cols, out=cols)
-        cols += self._base
-        cols_t = cols.astype(np.intp)
-        np.add(rows_t[:, :7, None, :], cols_t[:, None, :2, :], out=self._stamp_index)
+        # loops long for many roads, and within a road the cars stay in order. Rows and columns
+        # share one array so that each step is one numpy call (what a frame of one road costs
+        # is mostly the number of calls, not their size).
+        nr = _N_ROW_SAMPLES
+        samples = self._samples
+        np.add(y.T[:, None, :], _ROW_OFFSET_T, out=samples[:, :nr])
+        np.add(x.T[:, None, :], _COL_OFFSET_T, out=samples[:, nr:])
+        samples /= _DIVISOR_T
+        np.floor(samples, out=samples)
+        samples *= self._scale_t  # exact: small whole numbers
+        samples += self._shift
+        index = samples.astype(np.intp)
+        rows, cols = index[:, :nr], index[:, nr:]
+        stamp_rows = self._stamp_rows
+        np.add(rows[:, :1], self._first_rows_t, out=stamp_rows[:, :3])
+        np.add(rows[:, 1:2], self._last_rows_t, out=stamp_rows[:, 3:])
+        np.add(stamp_rows[:, :, None, :], cols[:, None, :2, :], out=self._stamp_index)
         np.copyto(self._occ, self._template)
         # Later cars overwrite earlier ones, as in the original (numpy assigns in index order).
         self._occ_flat[self._stamp_index] = self._stamp_codes
@@ -321,14 +346,14 @@ class Simulation:
         # 3. Scroll.
         self.E = 1.5 - (y[:, :1] - EGO_Y)
         # 4. Safety system: c = min(2, 0.5*(d-1), v/a) over the occupied cells d = 1..4 ahead.
-        np.add(rows_t[:, 7:, :], cols_t[:, 2:, :], out=self._safety_index)
+        np.add(rows[:, 2:], cols[:, 2:], out=self._safety_index)
         codes = self._occ_flat[self._safety_index]  # (car, d, road)
         v = self._table_flat[codes + self._table_base]
         bound = v / self.a.T[:, None, :]
         np.minimum(bound, _SAFETY_CAP_T, out=bound)
-        np.copyto(bound, 2.0, where=~(v < 100))  # empty (100) and off the road (NaN)
-        c_t = np.minimum(np.minimum(bound[:, 0], bound[:, 1]), np.minimum(bound[:, 2], bound[:, 3]))
-        self.c = np.ascontiguousarray(c_t.T)
+        bound = np.where(v < 100, bound, 2.0)  # empty (100) and off the road (NaN): no limit
+        # The minimum over d (min is exact, and a NaN from 0/0 spreads as Math.min's does).
+        self.c = np.ascontiguousarray(bound.min(axis=1).T)
         # 4. Random lane changes of the white cars (each draws from v, in car order).
         self._random_lane_changes()
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
@@ -428,12 +453,19 @@ class Simulation:
         if nw == 0:
             return
         states = self.v[:, None] * self._powers_white % rng.MODULUS
+        v_next = states[:, -1]
+        # Shortcut: a white car's threshold 0.99 + 0.004*c is at least 0.99 (its gas is
+        # positive, so c >= 0 up to a rounding error), so no car triggers while every draw is
+        # at most LANE_CHANGE_STATE (U about 0.985). That is most frames of a road, and then
+        # the thresholds need not be computed at all.
+        if states.max() <= _LANE_CHANGE_STATE:
+            self.v = v_next
+            return
         threshold = 0.99 + 0.004 * self.c[:, self.n_red:]
         trig = (states - 1) / (rng.MODULUS - 1) > threshold
         if not np.count_nonzero(trig):
-            self.v = states[:, -1]
+            self.v = v_next
             return
-        v_next = states[:, -1]
         roads = np.nonzero(trig.any(axis=1))[0]  # only these roads draw more
         trig, threshold = trig[roads], threshold[roads]
         states = rng.next_states(self.v[roads], 2 * nw)  # room for a second draw per car
@@ -463,7 +495,9 @@ class Simulation:
         when a is, so which rows are checked depends on the gas. A blocked request is dropped.
         """
         roads, cars = np.asarray(roads), np.asarray(cars)
-        s = np.broadcast_to(np.asarray(direction, dtype=np.float64), roads.shape)
+        s = np.asarray(direction, dtype=np.float64)
+        if s.shape != roads.shape:  # (broadcast_to costs more than the rest of a small call)
+            s = np.broadcast_to(s, roads.shape)
         x, y, a = self.x[roads, cars], self.y[roads, cars], self.a[roads, cars]
         lane = self.lane[roads, cars]
         ok = np.abs(x - (20 * lane + 4)) < 0.5
@@ -474,7 +508,9 @@ class Simulation:
         f[:, 0] = -3 * a
         np.cumsum(f, axis=1, out=f)
         rows = np.floor(y[:, None] / 10 + f)
-        np.clip(rows, -self._pr, PATCHES + self._pr - 1, out=rows)  # rows past f >= 4 unused
+        # Rows past f >= 4 are unused: keep them inside the map (two ufuncs cost less than clip).
+        np.maximum(rows, -self._pr, out=rows)
+        np.minimum(rows, PATCHES + self._pr - 1, out=rows)
         free = self._read_cells(roads[:, None], col[:, None] + rows * self._W) >= 100
         ok &= np.all(free | (f >= 4), axis=1)
         roads, cars = roads[ok], cars[ok]
