@@ -338,6 +338,13 @@ class CheckReport:
     def __bool__(self):
         return self.passed
 
+    def __repr__(self):
+        n = sum(o.passed for o in self.outcomes)
+        return f"<CheckReport {self.question.id}: {n}/{len(self.outcomes)} passed>"
+
+    def _ipython_display_(self):
+        pass  # check() has printed the report already; a notebook shows nothing more
+
 
 def student_traceback(exc: BaseException) -> str:
     """The traceback of an exception with coursekit's own frames left out."""

@@ -200,8 +200,6 @@ def forbidden_uses(code: list[str], forbid: list[str]) -> list[str]:
 #: Names that only code reaching into the grader itself would use: scored 0 as tampering.
 TAMPERING = {"grading_worker", "run_case", "install_guards", "_FORBIDDEN_CALLS", "_GUARD_DEPTH",
              "judge_answer", "addaudithook"}
-#: What a student may import from a lab's checks module (the set-up cell does).
-LAB_IMPORTS = {"check", "NOT_POSSIBLE", "follow_policy"}
 #: Constructs that can hide what code does from a reader (and from the scan above): the
 #: submission keeps its points but is flagged for a TA to look at.
 OBFUSCATION = {"exec", "eval", "compile", "__import__", "importlib", "modules", "globals",
@@ -216,8 +214,8 @@ def suspicious_code(code: list[str]) -> tuple[list[str], list[str]]:
     Student code runs in the same interpreter as the grader's harness, so what it could do
     there is limited by reading it: touching the grader's own names is tampering; the
     constructs that could hide such touching (exec, importlib, sys.modules, ...) are flagged.
-    Imports of coursekit's lab checks (``coursekit.labs``, which hold the reference answers)
-    count as tampering too.
+    Importing a lab's ``lab`` object (``from coursekit.labs.lab1 import lab``: it holds the
+    reference answers) counts as tampering too; its public helpers such as ``check`` do not.
     """
     tampering, hiding = set(), set()
     for tree in _parse_cells(code):
@@ -239,8 +237,11 @@ def suspicious_code(code: list[str]) -> tuple[list[str], list[str]]:
                 names += module.split(".")
                 for a in node.names:
                     names.append(a.name)
+                    # A lab module's public helpers (check, constants) are the students';
+                    # its `lab` object holds the reference answers.
                     if module.startswith("coursekit.grading") or (
-                            module.startswith("coursekit.labs") and a.name not in LAB_IMPORTS):
+                            module.startswith("coursekit.labs") and
+                            (a.name == "lab" or a.name.startswith("_") or a.name == "*")):
                         tampering.add(f"{module}.{a.name}")
             elif isinstance(node, ast.Constant) and isinstance(node.value, str):
                 names = [w for w in TAMPERING if w in node.value]
@@ -501,8 +502,9 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         elif reply.get("status") != "ok":
             outcome = Outcome(False, f"{reply.get('status')}: {reply.get('message', '')}",
                               case.description)
-        elif reply.get("forbidden"):
-            outcome = Outcome(False, f"calls coursekit's own {', '.join(reply['forbidden'])}: "
+        elif set(reply.get("forbidden") or ()) & set(q.forbid):
+            called = sorted(set(reply["forbidden"]) & set(q.forbid))
+            outcome = Outcome(False, f"calls coursekit's own {', '.join(called)}: "
                               "write your own implementation", case.description)
         else:
             try:

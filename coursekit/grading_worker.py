@@ -77,11 +77,11 @@ def run_case(namespace: dict, request_json: str, nonce: str) -> None:
             reply.update(status="missing", message=f"{name} is not defined")
         else:
             target = namespace[name]
+            _FORBIDDEN_CALLS.clear()  # only calls made by this check count
             if request["kind"] == "function":
                 if not callable(target):
                     raise TypeError(f"{name} is a {type(target).__name__}, not a function")
                 case = Case.from_data(request["case"])
-                _FORBIDDEN_CALLS.clear()
                 target = target(*case.args, **case.kwargs)
             reply["result"] = encode(target)
             reply["forbidden"] = sorted(set(_FORBIDDEN_CALLS))

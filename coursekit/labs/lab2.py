@@ -1,0 +1,436 @@
+"""Lab 2, Q-learning: learning from experience: reference answers, public checks and judges.
+
+Students import ``check`` from here (``check("q2", q_learning_update)``). The grader uses the same
+questions plus the hidden cases of the solution notebook: random Q tables and random experience
+sequences drawn at grading time, so the expected table is exact (as Berkeley CS188's autograder
+replays fixed experience). The training loop (q5) cannot match a reference bit for bit, since
+every student draws random numbers their own way; it is judged by outcome, against the Q* of
+value iteration. The analysis answers (q6-q9) are judged by running the experiment they are
+about.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from coursekit import mdp, tabular
+from coursekit.checking import Case, Lab
+from coursekit.gridworld import RIGHT, GridWorld, cliff_walking, robot_in_a_room
+
+lab = Lab("lab2_q_learning")
+check = lab.check
+
+#: What the answers must not call: coursekit's own TD methods and its planning.
+FORBID = [f"coursekit.tabular.{name}" for name in (
+    "epsilon_greedy", "epsilon_greedy_probs", "td_target", "q_learning_update", "sarsa_update",
+    "expected_sarsa_update", "q_learning", "sarsa", "expected_sarsa", "run_many")] + [
+    f"coursekit.mdp.{name}" for name in (
+        "q_values", "bellman_backup", "value_iteration", "policy_evaluation", "policy_iteration",
+        "greedy_policy")]
+
+
+def _pair_words(case):
+    return lambda index: f"Q[{int(index[0])}, {int(index[1])}]" if len(index) == 2 else \
+        f"index {tuple(int(i) for i in index)}"
+
+
+# -- q1: epsilon-greedy ----------------------------------------------------------------------------
+def _action_judge(case, expected, got):
+    q_row, epsilon, u_explore, u_action, u_tie = case.args
+    if isinstance(got, bool) or not isinstance(got, (int, np.integer)):
+        return f"expected an action number (an int), got {type(got).__name__} {got!r}"
+    if got == expected:
+        return None
+    best = np.flatnonzero(np.asarray(q_row) == np.max(q_row))
+    if u_explore < epsilon:
+        why = (f"u_explore = {u_explore:.3g} < epsilon = {epsilon:g}: this step explores, "
+               f"with a uniformly random action taken from u_action = {u_action:.3g}")
+    else:
+        why = (f"u_explore = {u_explore:.3g} >= epsilon = {epsilon:g}: this step is greedy; the "
+               f"best actions are {best.tolist()}" +
+               (f" (a tie, broken by u_tie = {u_tie:.3g})" if len(best) > 1 else ""))
+    return f"expected action {expected}, got {got}: {why}"
+
+
+@lab.question("q1", name="epsilon_greedy", points=2, forbid=FORBID, judge=_action_judge,
+              title="Epsilon-greedy action selection")
+def q1(q_row, epsilon, u_explore, u_action, u_tie):
+    return tabular.epsilon_greedy(q_row, epsilon, [u_explore, u_action, u_tie])
+
+
+@q1.public_cases
+def _():
+    row = np.array([0.0, 2.0, -1.0, 0.5])
+    ties = np.array([1.0, 3.0, 3.0, 0.0, 3.0])
+    return [
+        Case(row, 0.1, 0.5, 0.1, 0.7, description="one best action, u_explore >= epsilon: greedy"),
+        Case(row, 0.1, 0.05, 0.6, 0.7, description="u_explore < epsilon: explore, action 2"),
+        Case(row, 0.1, 0.05, 0.99, 0.0, description="u_explore < epsilon: explore, action 3"),
+        Case(ties, 0.2, 0.9, 0.0, 0.1, description="three tied best actions, u_tie = 0.1: the first"),
+        Case(ties, 0.2, 0.9, 0.0, 0.5, description="three tied best actions, u_tie = 0.5: the second"),
+        Case(ties, 0.2, 0.9, 0.0, 0.95, description="three tied best actions, u_tie = 0.95: the third"),
+        Case(np.zeros(4), 0.0, 0.0, 0.9, 0.6, description="epsilon = 0 never explores, Q = 0: a tie"),
+        Case(row, 1.0, 0.999, 0.3, 0.0, description="epsilon = 1 always explores"),
+    ]
+
+
+# -- q2, q3: the updates ---------------------------------------------------------------------------
+@lab.question("q2", name="q_learning_update", points=2, forbid=FORBID, atol=1e-9,
+              where=_pair_words, title="The Q-learning update (S&B eq. 6.8)")
+def q2(Q, s, a, r, s2, terminated, alpha, gamma):
+    return tabular.q_learning_update(Q, s, a, r, s2, alpha, gamma, terminated)
+
+
+def _small_table():
+    return np.array([[0.0, 0.0], [1.0, 2.0], [0.5, -0.5]])
+
+
+@q2.public_cases
+def _():
+    rng = np.random.default_rng(2)
+    return [
+        Case(_small_table(), 0, 1, -1.0, 1, False, 0.5, 0.9,
+             description="Q[0, 1] from 0 towards -1 + 0.9 * max(1, 2) = 0.8: 0.4"),
+        Case(_small_table(), 0, 1, -1.0, 1, True, 0.5, 0.9,
+             description="the same step, but it ends the episode: target -1"),
+        Case(_small_table(), 2, 0, 0.0, 2, False, 0.1, 1.0,
+             description="bumping into a wall: s2 = s"),
+        Case(rng.normal(size=(11, 4)), 3, 2, 0.7, 6, False, 0.3, 0.95,
+             description="a random 11x4 table"),
+    ]
+
+
+@lab.question("q3", name="sarsa_update", points=1, forbid=FORBID, atol=1e-9,
+              where=_pair_words, title="The SARSA update (S&B eq. 6.7)")
+def q3(Q, s, a, r, s2, a2, terminated, alpha, gamma):
+    return tabular.sarsa_update(Q, s, a, r, s2, a2, alpha, gamma, terminated)
+
+
+@q3.public_cases
+def _():
+    rng = np.random.default_rng(3)
+    return [
+        Case(_small_table(), 0, 1, -1.0, 1, 0, False, 0.5, 0.9,
+             description="a2 = 0: target -1 + 0.9 * Q[1, 0] = -0.1"),
+        Case(_small_table(), 0, 1, -1.0, 1, 1, False, 0.5, 0.9,
+             description="a2 = 1, the greedy action: the same as Q-learning here"),
+        Case(_small_table(), 0, 1, -1.0, 1, 0, True, 0.5, 0.9,
+             description="the step ends the episode: target -1"),
+        Case(rng.normal(size=(11, 4)), 3, 2, 0.7, 6, 1, False, 0.3, 0.95,
+             description="a random 11x4 table"),
+    ]
+
+
+# -- q4: replaying experience ----------------------------------------------------------------------
+#: The example of the notebook, replayed by hand there: Q = [[0, 0.45], [0.75, 0]].
+HAND_EXAMPLE = [(0, 1, 0.0, 1, False), (1, 0, 1.0, 1, True)] * 2 + [(0, 1, 0.0, 1, False)]
+
+
+@lab.question("q4", name="replay_q_learning", points=2, forbid=FORBID, atol=1e-9,
+              where=_pair_words, title="Replaying a sequence of transitions")
+def q4(n_states, n_actions, experience, alpha, gamma):
+    Q = np.zeros((n_states, n_actions))
+    for s, a, r, s2, terminated in experience:
+        Q = tabular.q_learning_update(Q, s, a, r, s2, alpha, gamma, terminated)
+    return Q
+
+
+def random_experience(world, episodes: int, seed: int, max_steps: int = 1000):
+    """Episodes of uniformly random behaviour in ``world``: a list of ``episodes`` lists of
+    transitions ``(s, a, r, s2, terminated)``.
+
+    Actions are ``rng.integers(A)`` and next states are sampled from the MDP with ``rng.random()``
+    (:class:`coursekit.tabular.MDPSimulator`), ``rng = np.random.default_rng(seed)``; an episode
+    longer than ``max_steps`` is cut off (its last transition is then not terminal).
+    """
+    rng = np.random.default_rng(seed)
+    sim = tabular.MDPSimulator(world)
+    out = []
+    for _ in range(episodes):
+        s, episode = world.start, []
+        for _ in range(max_steps):
+            a = int(rng.integers(world.n_actions))
+            s2, r, terminated = sim.step(s, a, rng.random())
+            episode.append((int(s), a, float(r), int(s2), bool(terminated)))
+            s = int(s2)
+            if terminated:
+                break
+        out.append(episode)
+    return out
+
+
+@q4.public_cases
+def _():
+    world = robot_in_a_room(noise=0.0)
+    walk = [t for episode in random_experience(world, 10, seed=4) for t in episode]
+    return [
+        Case(2, 2, list(HAND_EXAMPLE), 0.5, 0.9,
+             description="the example worked by hand: Q = [[0, 0.45], [0.75, 0]]"),
+        Case(3, 2, [], 0.5, 0.9, description="no experience at all: Q stays 0"),
+        Case(world.n_states, world.n_actions, walk, 0.2, 0.9,
+             description=f"ten random episodes on the 4x3 world ({len(walk)} transitions)"),
+    ]
+
+
+# -- q5: the training loop, judged by outcome ----------------------------------------------------
+STRICT_VALUE_TOL = 0.01  # deterministic worlds: Q-learning's values converge exactly
+NOISY_TOL = 0.15  # noisy worlds: a constant step size leaves the values fluctuating
+
+
+def _learns_q_star(case, Q_star, got):
+    """``None`` if ``got = (Q, returns)`` shows that Q-learning has worked on ``case``'s world.
+
+    Deterministic world (noise 0): the greedy policy of Q is optimal in every state and
+    ``max_a Q(start, a)`` is within 0.01 of V*(start). Noisy world: at the start state, both the
+    learned value and the true value of the greedy policy are within 0.15 of V*(start).
+    """
+    world, episodes, gamma = case.args[0], case.args[1], case.args[4]
+    if not isinstance(got, (tuple, list)) or len(got) != 2:
+        return "expected a pair (Q, returns), as the docstring says"
+    Q, returns = (np.asarray(x) for x in got)
+    S, A = world.n_states, world.n_actions
+    if Q.shape != (S, A) or Q.dtype.kind not in "iuf":
+        return f"Q: expected an array of numbers of shape ({S}, {A}), got shape {Q.shape}"
+    if returns.shape != (episodes,) or returns.dtype.kind not in "iuf":
+        return f"returns: expected one number per episode, shape ({episodes},), got {returns.shape}"
+    if not (np.isfinite(Q).all() and np.isfinite(returns).all()):
+        return "Q or returns contain NaN or infinite values"
+    Q = Q.astype(np.float64)
+    V_star = Q_star.max(axis=1)
+    s0, strict = world.start, world.noise == 0
+    tol = STRICT_VALUE_TOL if strict else NOISY_TOL
+    learned = Q[s0].max()
+    if abs(learned - V_star[s0]) > tol:
+        return (f"your Q says the start state is worth max_a Q(start, a) = {learned:.4f}, but "
+                f"V*(start) = {V_star[s0]:.4f} (value iteration): further apart than {tol:g}")
+    policy = np.argmax(Q >= Q.max(axis=1, keepdims=True) - 1e-12, axis=1)
+    V_pi = mdp.policy_evaluation(world, policy, gamma)
+    states = np.flatnonzero(~world.terminal) if strict else np.array([s0])
+    loss = V_star[states] - V_pi[states]
+    worst = int(states[np.argmax(loss)])
+    limit = 1e-6 if strict else NOISY_TOL
+    if loss.max() > limit:
+        row, col = world.cell(worst)
+        return (f"the greedy policy of your Q is not good enough: from state {worst} (row {row}, "
+                f"col {col}) it is worth {V_pi[worst]:.4f}, an optimal policy "
+                f"{V_star[worst]:.4f}")
+    return None
+
+
+@lab.question("q5", name="train_q_learning", points=3, forbid=FORBID, judge=_learns_q_star,
+              title="A Q-learning agent on a grid world")
+def q5(world, episodes, alpha, epsilon, gamma, seed):
+    """The reference is what the agent should learn: Q* by value iteration."""
+    return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).Q
+
+
+@q5.public_cases
+def _():
+    return [
+        Case(robot_in_a_room(noise=0.0), 500, 0.5, 0.5, 0.9, 0,
+             description="4x3 world without noise, 500 episodes, alpha 0.5, epsilon 0.5, "
+                         "gamma 0.9: optimal greedy policy, V(start) within 0.01"),
+        Case(robot_in_a_room(), 1000, 0.05, 0.5, 0.9, 0,
+             description="AIMA's 4x3 world (noise 0.2), 1000 episodes, alpha 0.05, epsilon 0.5, "
+                         "gamma 0.9: V(start) and the greedy policy's value within 0.15"),
+    ]
+
+
+# -- q6, q7: cliff walking (Sutton & Barto Example 6.6) --------------------------------------------
+#: The notebook runs 100 x 500 episodes; the judges a smaller version with the same outcome
+#: (checked for several seeds), which costs a second or two.
+CLIFF = {"runs": 20, "episodes": 200, "alpha": 0.5, "epsilon": 0.1, "gamma": 1.0, "seed": 0}
+
+
+@functools.cache
+def cliff_results():
+    """Q-learning's and SARSA's runs on cliff walking (S&B Example 6.6's settings, ``CLIFF``)."""
+    world = cliff_walking()
+    settings = dict(CLIFF)
+    runs, episodes = settings.pop("runs"), settings.pop("episodes")
+    return {method: tabular.run_many(method, world, runs, episodes, **settings)
+            for method in ("q_learning", "sarsa")}
+
+
+def greedy_path(world, policy, max_steps: int = 100):
+    """The cells visited from the start when following ``policy`` in a *deterministic* world,
+    and whether the episode ended (``(cells, ended)``)."""
+    sim = tabular.MDPSimulator(world)
+    s, cells = world.start, [world.cell(world.start)]
+    for _ in range(max_steps):
+        s2, _, terminated = sim.step(s, int(policy[s]), 0.5)
+        s = int(s2)
+        cells.append(world.cell(s))
+        if terminated:
+            return cells, True
+    return cells, False
+
+
+def cliff_path_kind(world, policy) -> str:
+    """'edge' if the greedy path reaches the goal along the cliff (row 2), 'safe' if it reaches
+    it keeping away from the cliff, 'lost' if it never reaches the goal."""
+    cells, ended = greedy_path(world, policy)
+    if not ended:
+        return "lost"
+    edge = sum(1 for row, col in set(cells) if row == world.shape[0] - 2 and
+               1 <= col <= world.shape[1] - 2)
+    return "edge" if edge >= world.shape[1] - 4 else "safe"
+
+
+def _choice(answer, options, what=""):
+    """``(key, None)`` with the answer as one of ``options`` (case, spaces and dashes ignored),
+    or ``(None, message)``."""
+    key = answer.strip().lower().replace("-", "_").replace(" ", "_") \
+        if isinstance(answer, str) else None
+    if key not in options:
+        return None, (f"expected one of {options}" + (f" for {what}" if what else "") +
+                      f", got {answer!r}")
+    return key, None
+
+
+def _online_judge(answer):
+    key, message = _choice(answer, ["sarsa", "q_learning"])
+    if message:
+        return message
+    results = cliff_results()
+    online = {m: r.returns[:, -100:].mean() for m, r in results.items()}
+    best = max(online, key=online.get)
+    return None if key == best else (
+        f"look at the curves again: in {CLIFF['runs']} runs of {CLIFF['episodes']} episodes, "
+        f"SARSA collects {online['sarsa']:.1f} per episode on average over the last 100 episodes "
+        f"and Q-learning {online['q_learning']:.1f}")
+
+
+lab.question("q6", name="answer_online", points=1, kind="value",
+             title="Cliff walking: whose online return is higher?")(_online_judge)
+
+
+def _paths_judge(answer):
+    if not isinstance(answer, (tuple, list)) or len(answer) != 2:
+        return "expected a pair (Q-learning's path, SARSA's path), each 'edge' or 'safe'"
+    world, results = cliff_walking(), cliff_results()
+    wrong = []
+    for name, method, given in [("Q-learning", "q_learning", answer[0]),
+                                ("SARSA", "sarsa", answer[1])]:
+        key, message = _choice(given, ["edge", "safe"], f"{name}'s path")
+        if message:
+            return message
+        truth = cliff_path_kind(world, mdp.greedy_policy(results[method].Q.mean(axis=0)))
+        if key != truth:
+            wrong.append(name)
+    return None if not wrong else f"not right for {' and '.join(wrong)}: draw the paths again"
+
+
+lab.question("q7", name="answer_paths", points=1, kind="value",
+             title="Cliff walking: the paths of the greedy policies")(_paths_judge)
+
+
+# -- q8: exploration on the corridor ---------------------------------------------------------------
+def corridor() -> GridWorld:
+    """``a S . . b``: a poor exit (+1) next to the start, a good one (+10) three cells away."""
+    return GridWorld(["aS..b"], terminals={"a": 1.0, "b": 10.0})
+
+
+CORRIDOR = {"runs": 100, "episodes": 300, "alpha": 0.5, "gamma": 0.9, "max_steps": 100,
+            "seed": 0}
+
+
+@functools.lru_cache(maxsize=64)
+def corridor_experiment(epsilon) -> tuple[float, float]:
+    """Q-learning on the corridor with the notebook's settings: (the fraction of runs whose
+    greedy action in S is right, the mean online return over the last 100 episodes)."""
+    world = corridor()
+    settings = dict(CORRIDOR)
+    runs, episodes = settings.pop("runs"), settings.pop("episodes")
+    result = tabular.run_many("q_learning", world, runs, episodes, epsilon=epsilon, **settings)
+    return (float(np.mean(result.policy[:, world.start] == RIGHT)),
+            float(result.returns[:, -100:].mean()))
+
+
+def _greedy_exit_judge(answer):
+    key, message = _choice(answer, ["a", "b"], "the exit")
+    if message:
+        return message
+    right, _ = corridor_experiment(0.0)
+    truth = "b" if right > 0.5 else "a"
+    return None if key == truth else (
+        f"with epsilon = 0, {100 * right:.0f}% of the runs go right from S")
+
+
+lab.question("q8a", name="answer_greedy_exit", points=1, kind="value",
+             title="Corridor: where a purely greedy agent ends up")(_greedy_exit_judge)
+
+LEARNT_AT_LEAST, ONLINE_AT_LEAST = 0.9, 6.5
+
+
+def _epsilon_judge(answer):
+    if isinstance(answer, bool) or not isinstance(answer, (int, float)):
+        return f"expected a number epsilon in [0, 1], got {answer!r}"
+    if not 0 <= answer <= 1:
+        return f"epsilon must be in [0, 1], got {answer}"
+    right, online = corridor_experiment(float(answer))
+    problems = []
+    if right < LEARNT_AT_LEAST:
+        problems.append(f"only {100 * right:.0f}% of the runs learn to go right (need "
+                        f"{100 * LEARNT_AT_LEAST:.0f}%)")
+    if online < ONLINE_AT_LEAST:
+        problems.append(f"the online return is {online:.2f} (need {ONLINE_AT_LEAST:g})")
+    return None if not problems else f"with epsilon = {answer:g}: " + "; ".join(problems)
+
+
+lab.question("q8b", name="answer_epsilon", points=1, kind="value",
+             title="Corridor: an epsilon that learns and earns")(_epsilon_judge)
+
+
+# -- q9: step sizes ----------------------------------------------------------------------------------
+STEP_SIZES = {"episodes": 300, "seeds": (0, 1, 2, 3, 4), "gamma": 0.9}
+RMS_BELOW = 0.075
+
+
+@functools.lru_cache(maxsize=1)
+def step_size_setup():
+    """The world, Q* and the random experience of the step-size experiment (one list of
+    episodes per seed)."""
+    world = robot_in_a_room()
+    Q_star = mdp.value_iteration(world, STEP_SIZES["gamma"], tol=1e-12, keep_history=False).Q
+    runs = [random_experience(world, STEP_SIZES["episodes"], seed) for seed in STEP_SIZES["seeds"]]
+    return world, Q_star, runs
+
+
+def replay_rms_errors(step_size) -> np.ndarray:
+    """The RMS error of Q against Q* after every episode of the step-size experiment, averaged
+    over the seeds. ``step_size(n)`` is the step size of the n-th update of a pair (n = 1, 2, ...)."""
+    _, Q_star, runs = step_size_setup()
+    gamma = STEP_SIZES["gamma"]
+    curves = []
+    for episodes in runs:
+        Q, n, errors = np.zeros_like(Q_star), np.zeros(Q_star.shape, dtype=np.int64), []
+        for episode in episodes:
+            for s, a, r, s2, terminated in episode:
+                n[s, a] += 1
+                target = r if terminated else r + gamma * Q[s2].max()
+                Q[s, a] += step_size(n[s, a]) * (target - Q[s, a])
+            errors.append(np.sqrt(np.mean((Q - Q_star) ** 2)))
+        curves.append(errors)
+    return np.mean(curves, axis=0)
+
+
+def _alpha_judge(answer):
+    if isinstance(answer, bool) or not isinstance(answer, (int, float)):
+        return f"expected a number, the constant step size alpha in (0, 1], got {answer!r}"
+    if not 0 < answer <= 1:
+        return f"alpha must be in (0, 1], got {answer}"
+    error = replay_rms_errors(lambda n: float(answer))[-1]
+    if error < RMS_BELOW:
+        return None
+    return (f"with alpha = {answer:g} the RMS error after {STEP_SIZES['episodes']} episodes is "
+            f"{error:.3f} (need below {RMS_BELOW:g})")
+
+
+lab.question("q9", name="answer_alpha", points=1, kind="value",
+             title="A constant step size that gets close to Q*")(_alpha_judge)
+
+__all__ = ["FORBID", "HAND_EXAMPLE", "check", "cliff_path_kind", "corridor", "corridor_experiment",
+           "greedy_path", "lab", "random_experience", "replay_rms_errors"]

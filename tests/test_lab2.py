@@ -1,0 +1,206 @@
+"""Lab 2's checks: the judges accept the reference answers and reject wrong ones, the replay
+check gives the table worked out by hand, and the solution and the blank lab grade as they
+should."""
+
+from itertools import pairwise
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+
+from coursekit import tabular
+from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.gridworld import robot_in_a_room
+from coursekit.labs.lab2 import (
+    HAND_EXAMPLE,
+    check,
+    cliff_path_kind,
+    greedy_path,
+    lab,
+    random_experience,
+)
+from coursekit.notebooks import make_student_notebook, read_lab
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLUTION = ROOT / "solutions" / "lab2_q_learning.ipynb"
+
+
+@pytest.fixture(scope="module")
+def all_cases():
+    """Public and hidden cases of every question (hidden ones from the solution's hidden cell)."""
+    _, graded_lab = load_lab(str(SOLUTION))
+    rng = np.random.default_rng(2024)
+    return {qid: q.cases(rng) for qid, q in graded_lab.questions.items()}
+
+
+# Student-style answers, written independently of coursekit.tabular.
+def epsilon_greedy(q_row, epsilon, u_explore, u_action, u_tie):
+    if u_explore < epsilon:
+        return int(u_action * len(q_row))
+    best = [a for a, q in enumerate(q_row) if q == max(q_row)]
+    return best[int(u_tie * len(best))]
+
+
+def q_learning_update(Q, s, a, r, s2, terminated, alpha, gamma, bootstrap_terminal=False):
+    Q = np.array(Q, dtype=float)
+    target = r + (0.0 if terminated and not bootstrap_terminal else gamma * np.max(Q[s2]))
+    Q[s, a] = (1 - alpha) * Q[s, a] + alpha * target  # the same update, rounded differently
+    return Q
+
+
+def sarsa_update(Q, s, a, r, s2, a2, terminated, alpha, gamma):
+    Q = np.array(Q, dtype=float)
+    target = r if terminated else r + gamma * Q[s2, a2]
+    Q[s, a] += alpha * (target - Q[s, a])
+    return Q
+
+
+def replay(n_states, n_actions, experience, alpha, gamma, update=q_learning_update):
+    Q = np.zeros((n_states, n_actions))
+    for s, a, r, s2, terminated in experience:
+        Q = update(Q, s, a, r, s2, terminated, alpha, gamma)
+    return Q
+
+
+def _passes(qid, answer, cases):
+    return [lab[qid].judge_answer(case, answer(*case.args)).message for case in cases]
+
+
+@pytest.mark.parametrize("qid, answer", [
+    ("q1", epsilon_greedy), ("q2", q_learning_update), ("q3", sarsa_update), ("q4", replay)])
+def test_independent_answers_pass_public_and_hidden_cases_exactly(all_cases, qid, answer):
+    assert len(all_cases[qid]) > len(lab[qid].cases())  # hidden cases are there
+    assert set(_passes(qid, answer, all_cases[qid])) == {"passed"}
+    assert check(qid, answer, quiet=True)
+
+
+def test_wrong_answers_are_rejected(all_cases):
+    def first_best(q_row, epsilon, u_explore, u_action, u_tie):  # ties not broken at random
+        return int(u_action * len(q_row)) if u_explore < epsilon else int(np.argmax(q_row))
+
+    def explores_when_greedy(q_row, epsilon, u_explore, u_action, u_tie):
+        return epsilon_greedy(q_row, 1 - epsilon, u_explore, u_action, u_tie)
+
+    report = check("q1", first_best, quiet=True)
+    assert not report and "a tie, broken by u_tie" in str(report)
+    assert not check("q1", explores_when_greedy, quiet=True)
+    assert "an action number (an int)" in str(check("q1", lambda *args: 1.0, quiet=True))
+
+    def no_terminal(Q, s, a, r, s2, terminated, alpha, gamma):
+        return q_learning_update(Q, s, a, r, s2, terminated, alpha, gamma, bootstrap_terminal=True)
+
+    def sarsa_as_q_learning(Q, s, a, r, s2, terminated, alpha, gamma):
+        return sarsa_update(Q, s, a, r, s2, 0, terminated, alpha, gamma)
+
+    report = check("q2", no_terminal, quiet=True)
+    assert not report and "value at Q[0, 1]: expected -0.5, got 0.4" in str(report)
+    assert not check("q2", sarsa_as_q_learning, quiet=True)
+    assert not check("q3", lambda Q, s, a, r, s2, a2, t, alpha, gamma:
+                     q_learning_update(Q, s, a, r, s2, t, alpha, gamma), quiet=True)
+    messages = _passes("q4", lambda *args: replay(*args, update=no_terminal), all_cases["q4"])
+    assert messages.count("passed") <= 1  # only "no experience at all"
+
+
+def test_replay_gives_the_table_worked_out_by_hand():
+    expected = np.array([[0.0, 0.45], [0.75, 0.0]])
+    np.testing.assert_allclose(lab["q4"].reference(2, 2, HAND_EXAMPLE, 0.5, 0.9), expected,
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(replay(2, 2, HAND_EXAMPLE, 0.5, 0.9), expected, rtol=0, atol=1e-15)
+    # Two steps by hand on the 4x3 world: the exit of the +1 pays 1 (target r, episode over),
+    # then the step into it bootstraps: -0.04 + 0.9 * 0.5 = 0.41, times alpha 0.5.
+    world = robot_in_a_room(noise=0.0)
+    plus, before = world.state_index(0, 3), world.state_index(0, 2)
+    Q = lab["q4"].reference(world.n_states, 4, [(plus, 0, 1.0, plus, True),
+                                                (before, 1, -0.04, plus, False)], 0.5, 0.9)
+    assert Q[plus, 0] == 0.5 and np.isclose(Q[before, 1], 0.205, rtol=0, atol=1e-15)
+    assert np.count_nonzero(Q) == 2
+
+
+def test_random_experience_is_reproducible():
+    world = robot_in_a_room()
+    episodes = random_experience(world, 5, seed=3)
+    assert episodes == random_experience(world, 5, seed=3) != random_experience(world, 5, seed=4)
+    for episode in episodes:
+        assert episode[-1][4] and not any(t[4] for t in episode[:-1])
+        assert all(t[3] == u[0] for t, u in pairwise(episode))  # a connected walk
+
+
+def test_training_judge_accepts_q_learning_and_rejects_others(all_cases):
+    cases = all_cases["q5"]
+    assert len(cases) == 4
+    for case in cases:  # coursekit's own Q-learning: another random stream, the same outcome
+        world, episodes, alpha, epsilon, gamma, seed = case.args
+        run = tabular.q_learning(world, episodes, alpha, epsilon, gamma, seed=seed, max_steps=1000)
+        assert lab["q5"].judge_answer(case, (run.Q, run.returns)).passed, case.description
+    still, noisy = cases[0], cases[1]
+    world, episodes, alpha, epsilon, gamma, seed = still.args
+    run = tabular.sarsa(world, episodes, alpha, epsilon, gamma, seed=seed)  # learns Q of pi_eps
+    message = lab["q5"].judge_answer(still, (run.Q, run.returns)).message
+    assert "further apart than 0.01" in message
+    Q_star = lab["q5"].reference(*still.args)
+    assert lab["q5"].judge_answer(still, (Q_star, np.zeros(episodes))).passed
+    assert "returns: expected one number per episode" in \
+        lab["q5"].judge_answer(still, (Q_star, np.zeros(3))).message
+    assert "expected a pair" in lab["q5"].judge_answer(still, Q_star).message
+    wrong_policy = Q_star.copy()
+    s = world.state_index(0, 2)  # next to the +1: make "left" look best by a hair
+    wrong_policy[s, 3] = wrong_policy[s].max() + 1e-3
+    assert "from state 2 (row 0, col 2)" in \
+        lab["q5"].judge_answer(still, (wrong_policy, np.zeros(episodes))).message
+    world, episodes, alpha, epsilon, gamma, seed = noisy.args
+    assert "further apart than 0.15" in lab["q5"].judge_answer(
+        noisy, (np.zeros((world.n_states, 4)), np.zeros(episodes))).message
+
+
+def test_cliff_paths():
+    from coursekit.gridworld import cliff_walking
+
+    world = cliff_walking()
+    right_along_the_edge = np.full(world.n_states, 1)
+    right_along_the_edge[world.start] = 0  # up, then right all the way, then down into G
+    right_along_the_edge[world.state_index(2, 11)] = 2
+    cells, ended = greedy_path(world, right_along_the_edge)
+    assert ended and len(cells) == 14 and cliff_path_kind(world, right_along_the_edge) == "edge"
+    assert cliff_path_kind(world, np.zeros(world.n_states, dtype=int)) == "lost"
+
+
+@pytest.mark.parametrize("qid, right, wrong, says", [
+    ("q6", ["sarsa", "SARSA"], ["q_learning", "Q-learning"], "SARSA collects"),
+    ("q7", [("edge", "safe"), ["Edge", "SAFE"]], [("safe", "safe"), ("edge", "edge")],
+     "not right for"),
+    ("q8a", ["a", "A"], ["b"], "of the runs go right"),
+    ("q8b", [0.6, 0.65], [0.0, 0.1, 1.0], "with epsilon ="),
+    ("q9", [0.15, 0.12], [0.02, 1], "the RMS error after 300 episodes"),
+])
+def test_analysis_judges(qid, right, wrong, says):
+    judge = lab[qid].reference
+    for answer in right:
+        assert judge(answer) is None, answer
+    for answer in wrong:
+        assert says in judge(answer), answer
+    assert judge("hello") is not None and judge(None) is not None
+
+
+def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
+    submissions = tmp_path / "submissions"
+    submissions.mkdir()
+    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
+    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
+    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
+                    options=GradeOptions(timeout=180), progress=False)
+    by_name = {Path(r["file"]).stem: r for r in records}
+    solution, blank = by_name["solution"], by_name["blank"]
+    assert solution["status"] == "graded", solution["notes"]
+    assert solution["total"] == solution["max"] == lab.max_points == 15
+    for qid, q in solution["questions"].items():
+        assert q["points"] == q["max"], (qid, q)
+        assert q["hidden_passed"] == q["hidden_total"]
+    assert blank["status"] == "graded" and blank["total"] == 0
+    for qid, q in blank["questions"].items():
+        if lab[qid].kind == "function":
+            assert q["note"] == "not implemented yet", (qid, q)
+        else:
+            assert all("not answered yet" in c["message"] for c in q["public"]), (qid, q)
+    feedback = (tmp_path / "out" / "feedback" / "blank.md").read_text()
+    assert "not implemented yet" in feedback
