@@ -49,8 +49,8 @@ from pathlib import Path
 import nbformat
 import numpy as np
 
-from coursekit.checking import Case, Outcome, decode
-from coursekit.notebooks import LOCKED, cell_meta, read_lab
+from coursekit.checking import Outcome, decode
+from coursekit.notebooks import cell_meta, read_lab
 
 __all__ = ["GradeOptions", "grade", "grade_submission", "sandbox_available"]
 

@@ -6,7 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from coursekit.gridworld import (
-    DOWN, LEFT, RIGHT, UP, GridWorld, GridWorldEnv, bridge_grid, cliff_grid, cliff_walking,
+    LEFT, RIGHT, UP, GridWorld, GridWorldEnv, bridge_grid, cliff_grid, cliff_walking,
     discount_grid, frozen_lake, robot_in_a_room,
 )
 from coursekit.mdp import SuccessorTransitions, from_gymnasium

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from coursekit.gridworld import GridWorld, discount_grid, frozen_lake, robot_in_a_room
+from coursekit.gridworld import discount_grid, frozen_lake, robot_in_a_room
 from coursekit.mdp import (
     NotConvergingError, TabularMDP, greedy_policy, policy_evaluation, policy_iteration,
     q_values, step_reward_regimes, value_iteration,
