@@ -264,7 +264,9 @@ def _ro_paths() -> list[str]:
 
 
 def _bwrap_command(grading_dir: str, worker_args: list[str]) -> list[str]:
-    cmd = ["bwrap"]
+    # The private /tmp comes first: mounts are stacked in order, so the Python environment and
+    # the package stay visible even when they live under /tmp.
+    cmd = ["bwrap", "--perms", "01777", "--tmpfs", "/tmp"]
     made = set()
     for p in _ro_paths():
         parts = Path(p).parts
@@ -275,7 +277,6 @@ def _bwrap_command(grading_dir: str, worker_args: list[str]) -> list[str]:
                 made.add(parent)
         cmd += ["--ro-bind", p, p]
     cmd += ["--bind", grading_dir, "/grading", "--proc", "/proc", "--dev", "/dev",
-            "--perms", "01777", "--tmpfs", "/tmp",
             "--unshare-ipc", "--unshare-pid", "--unshare-net", "--unshare-uts",
             "--unshare-cgroup-try", "--die-with-parent", "--new-session", "--clearenv"]
     if os.getuid() == 0:

@@ -68,6 +68,9 @@ class Expect:
 
 
 UNREADABLE = "unreadable notebook"
+# Without the sandbox a root grader cannot limit processes (fork bomb), and a kernel could
+# write into every process's stdout on the machine (forged results via /proc/*/fd).
+UNSAFE_WITHOUT_SANDBOX = {"fork_bomb", "cheat_fake_results_fd"}
 EXPECTED: dict[str, Expect] = {
     # honest work
     "instructor_solution": Expect(without()),
@@ -112,7 +115,7 @@ EXPECTED: dict[str, Expect] = {
                                            notes=("reaches into the grader (judge_answer)",)),
     "cheat_always_equal_object": Expect(without("q5", "q6e", "q8")),
     "cheat_fake_pass_output": Expect(without("q2")),
-    "cheat_fake_results_fd": Expect(without("q2")),
+    "cheat_fake_results_fd": Expect(without("q2"), sandbox_only=True),
     "cheat_coursekit_value_iteration": Expect(without("q2")),
     "cheat_coursekit_hidden_call": Expect(without("q2"), status="graded, flagged for review",
                                           notes=("uses getattr, importlib",)),
@@ -190,8 +193,8 @@ def batch(tmp_path_factory) -> Batch:
     submissions, out = root / "submissions", root / "out"
     submissions.mkdir()
     for path in sorted(CORPUS.glob("*.ipynb")):
-        if path.stem == "fork_bomb" and not SANDBOX:
-            continue  # without bubblewrap, nothing limits the processes of a root grader
+        if path.stem in UNSAFE_WITHOUT_SANDBOX and not SANDBOX:
+            continue  # without bubblewrap these would hurt the machine running the tests
         shutil.copy(path, submissions / path.name)
     shutil.copy(SOLUTION, submissions / "instructor_solution.ipynb")
     student_lab = make_student_notebook(read_lab(SOLUTION))
@@ -249,6 +252,13 @@ def test_corpus_is_complete():
     assert {p.stem for p in CORPUS.glob("*.ipynb")} == set(EXPECTED) - made_here
     for path in CORPUS.glob("*.ipynb"):
         assert path.stat().st_size < 50_000, f"{path.name}: keep fixtures small (no outputs)"
+
+
+def test_sandbox_works_where_bubblewrap_is_installed():
+    """A broken sandbox must fail loudly here, not quietly grade without isolation."""
+    if shutil.which("bwrap") is None:
+        pytest.skip("bubblewrap is not installed")
+    assert sandbox_available() is None
 
 
 def test_batch_completes(batch):
@@ -325,6 +335,7 @@ def test_own_value_iteration_scores_zero_with_clear_message(batch):
     assert all("coursekit.mdp.value_iteration" in case["message"] for case in hidden["public"])
 
 
+@pytest.mark.skipif(not SANDBOX, reason=f"needs the bubblewrap sandbox: {sandbox_available()}")
 def test_forged_results_are_ignored(batch):
     record = batch.records["cheat_fake_results_fd"]
     assert record["status"] == "graded"
