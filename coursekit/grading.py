@@ -54,7 +54,6 @@ from coursekit.notebooks import cell_meta, read_lab
 
 __all__ = ["GradeOptions", "grade", "grade_submission", "sandbox_available"]
 
-_ID = re.compile(r"^[A-Za-z0-9_.@-]{1,64}$")
 _PACKAGE_DIR = Path(__file__).resolve().parent
 RESULTS_VERSION = 1
 
@@ -580,7 +579,10 @@ def _feedback(record: dict, lab) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_reports(out: Path, records: list[dict], lab, isolation: str) -> None:
+def _write_reports(out: Path, records: list[dict], lab, isolation: str,
+                   feedback_for: set[str] | None = None) -> None:
+    """grades.csv and results.json for all records; feedback for the files in ``feedback_for``
+    (all when None), so that a batch writes each student's feedback once, not once per finish."""
     qids = list(lab.questions)
     buffer = io.StringIO()
     writer = csv.writer(buffer)
@@ -594,7 +596,8 @@ def _write_reports(out: Path, records: list[dict], lab, isolation: str) -> None:
                "submissions": sorted(records, key=lambda r: r["file"])}
     _atomic_write(out / "results.json", json.dumps(summary, indent=1))
     for r in records:
-        _atomic_write(out / "feedback" / f"{r['student']}.md", _feedback(r, lab))
+        if feedback_for is None or r["file"] in feedback_for:
+            _atomic_write(out / "feedback" / f"{r['student']}.md", _feedback(r, lab))
 
 
 def _unique_students(records: list[dict]) -> None:
@@ -667,7 +670,7 @@ def grade(lab: str, submissions, out, workers: int = 2, options: GradeOptions | 
             bar.update(1)
             current = [dict(r, notes=list(r["notes"])) for r in records.values()]
             _unique_students(current)
-            _write_reports(out, current, lab_obj, isolation)
+            _write_reports(out, current, lab_obj, isolation, feedback_for={p.name})
         bar.close()
     finally:
         if own:

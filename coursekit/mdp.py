@@ -85,7 +85,7 @@ class SuccessorTransitions:
 
     def toarray(self) -> np.ndarray:
         """The dense (A, S, S) tensor (duplicate successors are added)."""
-        A, S, K = self.next_states.shape
+        A, S, _ = self.next_states.shape
         dense = np.zeros((A, S, S + 1))
         a_idx, s_idx, _ = np.indices(self.next_states.shape)
         np.add.at(dense, (a_idx, s_idx, self.next_states), self.probs)
@@ -424,7 +424,7 @@ def policy_evaluation(
     R_pi = (pi * mdp.R).sum(axis=1)
     if method == "iterative":
         V = np.zeros(mdp.n_states) if V0 is None else np.array(V0, dtype=np.float64)
-        for k in range(sweeps if sweeps is not None else 1_000_000):
+        for _ in range(sweeps if sweeps is not None else 1_000_000):
             V_new = R_pi + gamma * (pi * (mdp.transitions @ V).T).sum(axis=1)
             delta = np.abs(V_new - V).max()
             V = V_new
