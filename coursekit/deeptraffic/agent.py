@@ -1,0 +1,180 @@
+"""A trained DeepTraffic net as a policy, and its file (the original's "Save Code/Net to File").
+
+An :class:`Agent` is a value network with the settings it was trained with and its training
+record. Calling it on learning inputs (n, num_states) returns n actions, so ``evaluate``,
+``save_gif`` and ``coursekit deeptraffic evaluate`` accept it like any policy.
+
+With ``temporal_window`` T > 0 the net also sees each car's last T states and actions, so the
+agent remembers them per row of its input: row i is one car, called once per decision in the
+same order (``evaluate`` does this: one row per road). The memory starts empty (zeros, action
+0) and starts over when the number of rows changes or on ``reset()``. With other agents on the
+road, ``evaluate`` asks the policy for the ego and each extra red car in turn (frames
+G mod 30 = 0, 3, 6, ...), so the agent keeps one memory per red car and cycles through them.
+
+The file
+--------
+``agent.save(path)`` writes one file (torch's zip format) holding only data: the config as a
+dict of numbers and strings, the weights as tensors, the training record as lists of numbers.
+:func:`load_agent` reads it with ``torch.load(weights_only=True)``, which refuses anything that
+is not plain data, so loading a file never runs code from it; it then checks that the weights
+fit the config's layers, and, if you pass a config, that the file was trained with it.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
+
+__all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "load_agent"]
+
+FORMAT = "coursekit-deeptraffic-net"
+VERSION = 1
+MAX_FILE_BYTES = 64 * 2**20  # a DeepTraffic net is kilobytes; refuse absurd files early
+# Settings that change what the network computes; the others only change how it was trained.
+NET_SETTINGS = ("lanes_side", "patches_ahead", "patches_behind", "temporal_window", "layer_defs")
+
+
+class NetFileError(ValueError):
+    """A net file that cannot be used: not ours, corrupt, or not matching its config."""
+
+
+class Agent:
+    """A trained value network that drives: greedy (or epsilon_test_time) on its Q-values."""
+
+    def __init__(self, config: TrainingConfig, net: torch.nn.Module, record: dict | None = None,
+                 seed: int = 0):
+        self.config, self.net, self.record = config, net, dict(record or {})
+        self.S, self.T = config.num_states, config.temporal_window
+        self.seed = seed
+        self.reset()
+
+    def reset(self, rows: int = 0) -> None:
+        """Forget the past states and actions; restart the test-time random stream."""
+        slots = self.config.other_agents + 1
+        self._rows = rows
+        self._past_states = np.zeros((slots, rows, self.T, self.S), dtype=np.float32)
+        self._past_actions = np.zeros((slots, rows, self.T), dtype=np.int64)
+        self._calls = 0
+        self.rng = np.random.default_rng(self.seed)
+
+    def values(self, net_inputs) -> np.ndarray:
+        """Q-values (n, 5) of net inputs (n, network_size)."""
+        x = torch.as_tensor(np.asarray(net_inputs, dtype=np.float32))
+        if x.ndim != 2 or x.shape[1] != self.config.network_size:
+            raise ValueError(f"net inputs must have shape (n, {self.config.network_size}), "
+                             f"got {tuple(x.shape)}")
+        with torch.no_grad():
+            return self.net(x).numpy()
+
+    def __call__(self, inputs) -> np.ndarray:
+        states = np.asarray(inputs, dtype=np.float32)
+        if states.ndim != 2 or states.shape[1] != self.S:
+            raise ValueError(f"this net takes learning inputs of shape (n, {self.S}) (lanes_side "
+                             f"{self.config.lanes_side}, patches_ahead "
+                             f"{self.config.patches_ahead}, patches_behind "
+                             f"{self.config.patches_behind}), got {states.shape}")
+        if len(states) != self._rows:
+            self.reset(len(states))
+        slot = self._calls % (self.config.other_agents + 1)
+        self._calls += 1
+        past_s, past_a = self._past_states[slot], self._past_actions[slot]
+        q = self.values(net_input(states, past_s, past_a))
+        actions = np.argmax(q, axis=1)
+        eps = self.config.epsilon_test_time
+        if eps > 0:
+            explore = self.rng.random(len(q)) < eps
+            actions = np.where(explore, self.rng.choice(5, len(q),
+                                                        p=self.config.random_action_distribution),
+                               actions)
+        if self.T:
+            past_s[:] = np.concatenate([states[:, None], past_s[:, :-1]], axis=1)
+            past_a[:] = np.concatenate([actions[:, None], past_a[:, :-1]], axis=1)
+        return actions
+
+    def __repr__(self) -> str:
+        layers = ", ".join(f"{d['type']}({d.get('num_neurons', '')}"
+                           f"{', ' + d['activation'] if d.get('activation') else ''})"
+                           for d in self.config.layer_defs)
+        return f"Agent({self.config.network_size} inputs -> {layers})"
+
+    # -- the file ---------------------------------------------------------------------------
+
+    def save(self, path) -> Path:
+        """Write config, weights and training record to ``path`` (atomically)."""
+        path = Path(path)
+        data = {"format": FORMAT, "version": VERSION, "config": self.config.to_dict(),
+                "state_dict": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
+                "record": _plain(self.record)}
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        torch.save(data, tmp)
+        os.replace(tmp, path)
+        return path
+
+
+def _plain(obj):
+    """The training record as plain data (lists, numbers, strings)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    raise TypeError(f"the training record holds a {type(obj).__name__}; only plain data is saved")
+
+
+def load_agent(path, config: TrainingConfig | None = None) -> Agent:
+    """Read a net file written by ``Agent.save`` (data only, never code).
+
+    With ``config``, refuse a file whose network settings (lanes_side, patches_ahead,
+    patches_behind, temporal_window, layer_defs) differ from it, naming each difference.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such net file: {path}")
+    if path.stat().st_size > MAX_FILE_BYTES:
+        raise NetFileError(f"{path}: {path.stat().st_size} bytes; a DeepTraffic net file is at "
+                           f"most {MAX_FILE_BYTES} bytes")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # any unreadable or non-data file: say what it is not
+        raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (saved with "
+                           f"Agent.save): {type(exc).__name__}: {str(exc)[:300]}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (no "
+                           f"format={FORMAT!r} entry)")
+    if data.get("version") != VERSION:
+        raise NetFileError(f"{path}: net file version {data.get('version')!r}, this coursekit "
+                           f"reads version {VERSION}")
+    try:
+        saved = TrainingConfig.from_dict(data["config"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise NetFileError(f"{path}: its config is not valid: {exc}") from None
+    if config is not None:
+        diffs = [f"{k}: file {getattr(saved, k)!r}, config {getattr(config, k)!r}"
+                 for k in NET_SETTINGS if getattr(saved, k) != getattr(config, k)]
+        if diffs:
+            raise NetFileError(f"{path} does not match the config: " + "; ".join(diffs))
+    net = build_network(saved)
+    state = data.get("state_dict")
+    expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+    if not isinstance(state, dict) or set(state) != set(expected) or any(
+            not isinstance(state[k], torch.Tensor) or tuple(state[k].shape) != shape
+            for k, shape in expected.items()):
+        got = {k: tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__
+               for k, v in (state.items() if isinstance(state, dict) else [])}
+        raise NetFileError(f"{path}: the weights do not fit the config's layers: expected "
+                           f"{expected}, got {got}")
+    if not all(torch.isfinite(v).all() for v in state.values()):
+        raise NetFileError(f"{path}: the weights contain NaN or infinity")
+    net.load_state_dict({k: v.float() for k, v in state.items()})
+    record = data.get("record") if isinstance(data.get("record"), dict) else {}
+    return Agent(saved, net, record)

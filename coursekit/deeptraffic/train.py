@@ -1,0 +1,189 @@
+"""Training a DeepTraffic net: the course page's "Run Training", on many roads at once.
+
+``train(config, seed=...)`` drives ``config.n_roads`` roads together with one :class:`Brain`
+(every red car of every road is one of its agents) until ``config.train_iterations`` decisions
+of experience have been collected, the original's meaning of trainIterations. It returns an
+:class:`Agent` that ``evaluate`` accepts.
+
+``faithful=True`` (default) learns as the original: one SGD step per decision of experience,
+plain ConvNetJS SGD, no target network. The roads only make the collection of experience
+batched: n roads' decisions are taken with the same network, then n SGD steps follow, as n
+original brains taking turns on one network would. ``faithful=False`` turns on the config's
+modern options (Adam, target network, Double DQN, Huber loss, ``updates_per_step``).
+
+Runs: the original's training splits ``30 * trainIterations`` frames into
+``trainIterations * 30 / 100000 + 1`` runs with randomly seeded streams; each road here runs
+episodes of that length (or shorter, when its share of the work is shorter), seeded from
+``seed``. As in the original the brain's memory of past states carries over from one run to
+the next.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import time
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from coursekit.deeptraffic.agent import Agent
+from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
+from coursekit.deeptraffic.config import FRAMES_PER_DECISION
+from coursekit.deeptraffic.decisions import DecisionSim
+
+__all__ = ["LearningCurve", "train", "training_run_frames"]
+
+RECORD_KEYS = ("decisions", "reward", "mph", "epsilon", "loss", "seconds")
+
+
+def training_run_frames(train_iterations: int) -> int:
+    """Frames of one training run in the original: 30*iterations split over
+    ``floor(iterations * 30 / 100000) + 1`` runs."""
+    runs = train_iterations * FRAMES_PER_DECISION // 100000 + 1
+    return math.ceil(FRAMES_PER_DECISION * train_iterations / runs)
+
+
+@contextlib.contextmanager
+def _one_thread():
+    """Small nets train fastest on one thread (and the result does not depend on the CPU)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = True, *,
+          n_roads: int | None = None, progress: bool = True, live: bool = False,
+          log_every: int | None = None, checkpoint=None, checkpoint_every: int | None = None,
+          callback=None) -> Agent:
+    """Train a DeepTraffic net; returns the trained :class:`Agent`.
+
+    config: the course page's settings (default: the course's default network). seed: the
+    network's initial weights, the exploration, the replay sampling and the roads. n_roads:
+    roads at once (default ``config.n_roads``). progress: a tqdm bar. live: a learning curve
+    redrawn in the notebook. log_every: decisions per point of the training record (default:
+    100 points). checkpoint / checkpoint_every: save the agent to this file every so many
+    decisions, and at the end. callback(agent, record) is called at each record point.
+
+    Stopping it (Ctrl-C, or the notebook's stop button) returns the agent as it is, marked
+    ``record["interrupted"] = True`` (and saved to the checkpoint): a trained net is not lost.
+    """
+    config = config or default_config()
+    roads = config.n_roads if n_roads is None else int(n_roads)
+    game = config.game
+    n_agents = game.n_agents
+    steps = math.ceil(config.train_iterations / roads)
+    episode = min(training_run_frames(config.train_iterations), FRAMES_PER_DECISION * steps)
+    log_every = log_every or max(1, config.train_iterations // 100)
+    road_seeds = np.random.default_rng([seed, 1])
+
+    sim = DecisionSim(roads, game, frames=episode)
+    brain = Brain(config, n_agents=roads * n_agents, seed=seed, faithful=faithful)
+    agent = Agent(config, brain.net)
+    record = {k: [] for k in RECORD_KEYS}
+    record.update(seed=seed, faithful=faithful, n_roads=roads, run_scores=[],
+                  interrupted=False, train_iterations=config.train_iterations)
+    agent.record = record
+    curve = LearningCurve() if live else None
+    bar = tqdm(total=steps * roads, desc="training", unit="decision", disable=not progress,
+               mininterval=0.5)
+
+    def new_episode():
+        seeds = road_seeds.integers(1, 2**31 - 2, roads)
+        return sim.reset(seeds, draw_seed=int(road_seeds.integers(2**63)))
+
+    start = time.perf_counter()
+    window_reward, window_mph, window_n, next_log = 0.0, 0.0, 0, log_every
+    next_save = checkpoint_every or math.inf
+    with _one_thread():
+        try:
+            obs = new_episode()
+            actions = brain.forward(obs.reshape(roads * n_agents, -1))
+            for step in range(steps):
+                obs, reward, speeds, done = sim.step(actions.reshape(roads, n_agents))
+                window_reward += float(reward.sum())
+                window_mph += float(speeds[:, 0].mean()) * roads
+                window_n += roads
+                if done:
+                    record["run_scores"].extend(sim.scores().tolist())
+                    obs = new_episode()
+                actions = brain.learn(obs.reshape(roads * n_agents, -1), reward.reshape(-1))
+                bar.update(roads)
+                decisions = (step + 1) * roads
+                if decisions >= next_log or step == steps - 1:
+                    _log(record, decisions, window_reward / (window_n * n_agents),
+                         window_mph / window_n, brain, start)
+                    window_reward, window_mph, window_n = 0.0, 0.0, 0
+                    next_log += log_every
+                    bar.set_postfix(mph=f"{record['mph'][-1]:.1f}",
+                                    eps=f"{brain.epsilon:.2f}", refresh=False)
+                    if curve is not None:
+                        curve.update(record)
+                    if callback is not None:
+                        callback(agent, record)
+                if checkpoint is not None and decisions >= next_save:
+                    agent.save(checkpoint)
+                    next_save += checkpoint_every
+        except KeyboardInterrupt:
+            record["interrupted"] = True
+        finally:
+            bar.close()
+    record["seconds_total"] = time.perf_counter() - start
+    record["sgd_steps"] = brain.sgd_steps
+    if checkpoint is not None:
+        agent.save(checkpoint)
+    return agent
+
+
+def _log(record, decisions, reward, mph, brain, start) -> None:
+    record["decisions"].append(decisions)
+    record["reward"].append(reward)
+    record["mph"].append(mph)
+    record["epsilon"].append(brain.epsilon)
+    record["loss"].append(brain.last_loss)
+    record["seconds"].append(time.perf_counter() - start)
+
+
+class LearningCurve:
+    """A learning curve redrawn in place in a notebook: mph and reward, epsilon, loss."""
+
+    def __init__(self):
+        from IPython.display import display
+
+        self.handle = display(display_id=True)
+
+    def update(self, record) -> None:
+        import matplotlib.pyplot as plt
+        from IPython.display import Image
+
+        fig = plot_record(record)
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=80)
+        plt.close(fig)
+        self.handle.update(Image(buffer.getvalue()))
+
+
+def plot_record(record, axes=None):
+    """Plot a training record (mph with its reward, epsilon and loss against decisions)."""
+    import matplotlib.pyplot as plt
+
+    if axes is None:
+        fig, axes = plt.subplots(1, 3, figsize=(11, 2.8), constrained_layout=True)
+    else:
+        fig = axes[0].figure
+    x = np.asarray(record["decisions"])
+    axes[0].plot(x, record["mph"], color="tab:red")
+    axes[0].set(xlabel="decisions", ylabel="mph (ego, while training)",
+                title="speed while learning")
+    axes[1].plot(x, record["epsilon"], color="tab:blue")
+    axes[1].set(xlabel="decisions", ylabel="epsilon", title="exploration", ylim=(-0.02, 1.02))
+    axes[2].plot(x, record["loss"], color="tab:gray")
+    axes[2].set(xlabel="decisions", ylabel="TD loss per experience", title="loss")
+    if np.nanmax(np.asarray(record["loss"], dtype=float), initial=0) > 0:
+        axes[2].set_yscale("log")
+    return fig
