@@ -1,5 +1,5 @@
 """The ``coursekit`` command line: ``coursekit demo``, ``coursekit assign``, ``coursekit grade``,
-``coursekit deeptraffic watch|evaluate``."""
+``coursekit deeptraffic watch|evaluate|train|leaderboard``, ``coursekit driving watch``."""
 
 from __future__ import annotations
 
@@ -63,16 +63,22 @@ def _deeptraffic_policy(text: str):
                              f"2 decelerate, 3 left, 4 right), got {action}")
         return action
     if not Path(text).is_file():
-        raise FileNotFoundError(f"POLICY must be an action 0..4 or a ConvNetJS .json file; "
-                                f"no such file: {text}")
+        raise FileNotFoundError(f"POLICY must be an action 0..4, a net file (.pt) or a ConvNetJS "
+                                f".json file; no such file: {text}")
+    if Path(text).suffix == ".pt":
+        from coursekit.deeptraffic import load_agent
+
+        return load_agent(text)
     from coursekit.deeptraffic import from_convnetjs
 
     return from_convnetjs(text)
 
 
-def _deeptraffic_config(args):
-    from coursekit.deeptraffic import DeepTrafficConfig
+def _deeptraffic_config(args, policy=None):
+    from coursekit.deeptraffic import Agent, DeepTrafficConfig
 
+    if isinstance(policy, Agent):  # a net file knows the game it was trained for
+        return policy.config.game
     return DeepTrafficConfig(lanes_side=args.lanes_side, patches_ahead=args.patches_ahead,
                              patches_behind=args.patches_behind, other_agents=args.other_agents)
 
@@ -83,7 +89,7 @@ def _deeptraffic_watch(args) -> int:
     try:
         overlay = check_overlay(args.overlay)
         policy = _deeptraffic_policy(args.policy)
-        config = _deeptraffic_config(args)
+        config = _deeptraffic_config(args, policy)
         path = save_gif(policy, args.out, frames=args.frames, overlay=overlay, seed=args.seed,
                         every=args.every, config=config)
     except (ValueError, TypeError, FileNotFoundError) as exc:
@@ -99,7 +105,7 @@ def _deeptraffic_evaluate(args) -> int:
 
     try:
         policy = _deeptraffic_policy(args.policy)
-        config = _deeptraffic_config(args)
+        config = _deeptraffic_config(args, policy)
         result = evaluate(policy, runs=args.runs, frames=args.frames, mode=args.mode,
                           config=config, seed=args.seed, progress=args.progress)
     except (ValueError, TypeError, FileNotFoundError) as exc:
@@ -111,11 +117,54 @@ def _deeptraffic_evaluate(args) -> int:
     return 0
 
 
+def _deeptraffic_train(args) -> int:
+    from coursekit.deeptraffic import NetFileError, evaluate, train
+    from coursekit.deeptraffic.train import config_from_file
+
+    try:
+        config = config_from_file(args.config)
+        if args.iterations is not None:
+            config.train_iterations = args.iterations
+        agent = train(config, seed=args.seed, faithful=not args.modern, n_roads=args.roads,
+                      checkpoint=args.out, checkpoint_every=max(1, config.train_iterations // 10))
+    except (ValueError, TypeError, FileNotFoundError, NetFileError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    seconds = agent.record["seconds_total"]
+    print(f"trained {config.train_iterations} decisions in {seconds:.1f} s "
+          f"({'modern' if args.modern else 'faithful'} mode, {agent.record['n_roads']} roads); "
+          f"wrote {args.out}")
+    if args.evaluate:
+        result = evaluate(agent, mode="fast", config=config.game, progress=True)
+        print(f"score {result.score:.2f} mph (fast mode, 500 x 2000, {result.seconds:.1f} s)")
+    return 0
+
+
+def _deeptraffic_leaderboard(args) -> int:
+    from coursekit.deeptraffic.leaderboard import leaderboard
+
+    try:
+        rows = leaderboard(args.submissions, args.out, mode=args.mode, runs=args.runs,
+                           frames=args.frames, workers=args.workers)
+    except (ValueError, NotADirectoryError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    ranked = [r for r in rows if r["score"] is not None]
+    print(f"ranked {len(ranked)} of {len(rows)} submissions into {args.out}/leaderboard.csv "
+          f"and leaderboard.md" + (f"; best {ranked[0]['submission']} {ranked[0]['score']:.2f} "
+                                   "mph" if ranked else ""))
+    for r in rows:
+        if r["error"]:
+            print(f"  not ranked: {r['file']}: {r['error']}", file=sys.stderr)
+    return 0
+
+
 def _add_deeptraffic(sub) -> None:
     dt = sub.add_parser("deeptraffic", help="DeepTraffic: watch a policy drive, evaluate it")
     dsub = dt.add_subparsers(dest="deeptraffic_command", required=True)
-    policy_help = "an action 0..4 (0 no action, 1 accelerate, 2 decelerate, 3 left, 4 right) " \
-                  "or a ConvNetJS network file (Net.toJSON() from the course website)"
+    policy_help = "an action 0..4 (0 no action, 1 accelerate, 2 decelerate, 3 left, 4 right), " \
+                  "a trained net file (NET.pt) or a ConvNetJS network file (Net.toJSON() " \
+                  "from the course website)"
 
     def game_options(p):
         g = p.add_argument_group("game parameters (must match the network's input)")
@@ -150,6 +199,30 @@ def _add_deeptraffic(sub) -> None:
     ev.add_argument("--progress", action="store_true", help="show a progress bar")
     game_options(ev)
     ev.set_defaults(func=_deeptraffic_evaluate)
+
+    tr = dsub.add_parser("train", help="train a net from a config file, save it")
+    tr.add_argument("config", help="CONFIG.py (settings as on the course page) or CONFIG.json")
+    tr.add_argument("--out", required=True, help="net file to write, e.g. net.pt (also written "
+                                                 "as a checkpoint during training)")
+    tr.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    tr.add_argument("--roads", type=int, default=None,
+                    help="roads learning at once (default: the config's n_roads)")
+    tr.add_argument("--iterations", type=int, default=None,
+                    help="override trainIterations (decisions of experience)")
+    tr.add_argument("--modern", action="store_true",
+                    help="use the config's modern options (Adam, target network, ...)")
+    tr.add_argument("--evaluate", action="store_true", help="evaluate the net afterwards")
+    tr.set_defaults(func=_deeptraffic_train)
+
+    lb = dsub.add_parser("leaderboard", help="rank a folder of submitted nets (NAME.pt)")
+    lb.add_argument("submissions", help="folder of net files")
+    lb.add_argument("--out", required=True, help="folder for leaderboard.csv and .md")
+    lb.add_argument("--mode", choices=["exact", "fast"], default="exact",
+                    help="exact (default): the original's evaluation run for run; fast")
+    lb.add_argument("--runs", type=int, default=500, help="runs (default 500)")
+    lb.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
+    lb.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    lb.set_defaults(func=_deeptraffic_leaderboard)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,6 +13,10 @@ Modules (read in this order)
 ``evaluate`` the original evaluation, ``mode="exact"`` (run for run) or ``"fast"``
 ``decisions`` the decision-level step API for learners (``DecisionSim``)
 ``env``      Gymnasium environments (``DeepTrafficEnv``, ``DeepTrafficVectorEnv``)
+``brain``    the learner, ConvNetJS's ``deepqlearn.Brain`` in torch (``TrainingConfig``)
+``train``    training on many roads at once (``train``)
+``agent``    a trained net as a policy, and its file (``Agent``, ``load_agent``)
+``leaderboard`` the course competition
 
 Quick start::
 
@@ -21,21 +25,31 @@ Quick start::
     evaluate(0, mode="fast").score    # the same game on 500 independent roads at once
 """
 
+from coursekit.deeptraffic.agent import Agent, NetFileError, load_agent
+from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import ACTIONS, DeepTrafficConfig
 from coursekit.deeptraffic.evaluate import EvaluationResult, evaluate, evaluate_many, score_of_runs
 from coursekit.deeptraffic.policy import ConstantPolicy, ConvNetJSNet, as_policy, from_convnetjs
 from coursekit.deeptraffic.sim import Simulation
+from coursekit.deeptraffic.train import train
 
 __all__ = [
            "ACTIONS",
+           "Agent",
+           "Brain",
+           "NetFileError",
+           "TrainingConfig",
            "ConstantPolicy",
            "ConvNetJSNet",
            "DeepTrafficConfig",
            "EvaluationResult",
            "Simulation",
            "as_policy",
+           "default_config",
            "evaluate",
            "evaluate_many",
            "from_convnetjs",
+           "load_agent",
            "score_of_runs",
+           "train",
 ]

@@ -21,9 +21,11 @@ the next.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,7 +36,7 @@ from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import FRAMES_PER_DECISION
 from coursekit.deeptraffic.decisions import DecisionSim
 
-__all__ = ["LearningCurve", "train", "training_run_frames"]
+__all__ = ["LearningCurve", "config_from_file", "plot_record", "train", "training_run_frames"]
 
 RECORD_KEYS = ("decisions", "reward", "mph", "epsilon", "loss", "seconds")
 
@@ -187,3 +189,36 @@ def plot_record(record, axes=None):
     if np.nanmax(np.asarray(record["loss"], dtype=float), initial=0) > 0:
         axes[2].set_yscale("log")
     return fig
+
+
+def config_from_file(path) -> TrainingConfig:
+    """A training config from a file: ``.json`` (a dict of settings) or ``.py``.
+
+    A ``.py`` file either assigns ``config = TrainingConfig(...)`` (or ``default_config(...)``)
+    or, like the course page's code, assigns the settings as variables (``lanes_side = 1``,
+    ``temporal_window = 3``, ``layer_defs = [...]``, ...); unset settings keep their defaults.
+    The file runs as Python: use it for your own configs, never for someone else's.
+    """
+    import json
+    import runpy
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such config file: {path}")
+    if path.suffix == ".json":
+        return TrainingConfig.from_dict(json.loads(path.read_text()))
+    if path.suffix != ".py":
+        raise ValueError(f"a config file is .py or .json, got {path.name}")
+    names = runpy.run_path(str(path))
+    if isinstance(names.get("config"), TrainingConfig):
+        return names["config"]
+    if "config" in names:
+        raise TypeError(f"{path.name}: `config` must be a TrainingConfig (from "
+                        f"coursekit.deeptraffic import default_config), got "
+                        f"{type(names['config']).__name__}")
+    fields = {f.name for f in dataclasses.fields(TrainingConfig)}
+    settings = {k: v for k, v in names.items() if k in fields}
+    if not settings:
+        raise ValueError(f"{path.name} sets no training settings: assign `config = "
+                         f"default_config(...)` or settings such as `lanes_side = 1`")
+    return TrainingConfig(**settings)
