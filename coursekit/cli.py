@@ -260,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     grade.set_defaults(func=_grade)
 
     _add_deeptraffic(sub)
+    from coursekit.driving.cli import add_parser as add_driving
+
+    add_driving(sub)
     return parser
 
 
