@@ -83,6 +83,9 @@ def encode(value: Any, _depth: int = 0) -> Any:
             "layout": value.layout, "step_reward": value.step_reward, "noise": value.noise,
             "terminals": value.terminal_rewards, "exit_action": value.exit_action,
         }}
+    if f"{type(value).__module__}.{type(value).__qualname__}" == "coursekit.deeptraffic.agent.Agent":
+        # a trained DeepTraffic net travels as its config and weights: data, never code
+        return {"__deeptraffic_agent__": encode(value.to_data(), _depth + 1)}
     raise EncodeError(f"a {type(value).__module__}.{type(value).__qualname__} object")
 
 
@@ -105,6 +108,10 @@ def decode(data: Any) -> Any:
         from coursekit.gridworld import GridWorld
 
         return GridWorld(**data["__gridworld__"])
+    if "__deeptraffic_agent__" in data:
+        from coursekit.deeptraffic.agent import agent_from_data
+
+        return agent_from_data(decode(data["__deeptraffic_agent__"]))
     raise ValueError(f"not plain data: {sorted(data)}")
 
 
@@ -202,16 +209,18 @@ class Question:
     then takes the student's value and returns ``None`` if it is right, else a message.
     ``judge(case, expected, got)`` can replace the default comparison, returning ``None`` or a
     message. ``forbid`` lists coursekit functions the answer must not call (dotted names).
-    ``partial``: points in proportion to the cases passed, else all or nothing.
+    ``partial``: points in proportion to the cases passed, else all or nothing. ``cell``: the
+    id of the answer cell, if not ``qid`` (two questions can judge the same answer).
     """
 
     def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
-                 partial=True, judge=None, where=None, title=""):
+                 partial=True, judge=None, where=None, title="", cell=None):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
         self.id, self.name, self.points, self.reference = qid, name, float(points), reference
         self.kind, self.forbid, self.atol, self.partial = kind, list(forbid), atol, partial
         self.judge, self.where, self.title = judge, where, title
+        self.cell = cell or qid
         self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
         self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
 
@@ -230,9 +239,9 @@ class Question:
 
     def judge_answer(self, case: Case, got) -> Outcome:
         """Compare a (decoded, plain-data) answer with the reference, in the grader's process."""
-        if self.kind == "value":
+        if self.kind == "value":  # a case's arguments, if any, say what to judge against
             message = (f"not answered yet: set {self.name}" if got is None
-                       else self.reference(got))
+                       else self.reference(got, *case.args, **case.kwargs))
         else:
             expected = self.reference(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
             if self.judge is not None:
@@ -323,7 +332,7 @@ class CheckReport:
         q = self.question
         n = sum(o.passed for o in self.outcomes)
         points = f"{q.points:g} point" + ("" if q.points == 1 else "s")
-        if q.kind == "value":
+        if q.kind == "value" and len(self.outcomes) == 1:
             o = self.outcomes[0]
             verdict = "correct" if o.passed else o.message
             return f"{q.id} ({q.name}, {points}): {verdict}"

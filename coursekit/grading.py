@@ -494,7 +494,7 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
     for j, (qid, case, hidden) in enumerate(cases):
         q = lab[qid]
         reply = replies.get(j)
-        if qid not in answered:
+        if q.cell not in answered:
             outcome = Outcome(False, "the answer cell is missing", case.description)
         elif reply is None:
             outcome = Outcome(False, "not run (the submission stopped before this check)",
@@ -527,13 +527,13 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         res = results[qid]
         # Read only the answer cell itself: teaching cells may call coursekit for
         # illustration; calls made while an answer runs are caught in the sandbox.
-        banned = forbidden_uses([answered[qid]], q.forbid) if qid in answered else []
+        banned = forbidden_uses([answered[q.cell]], q.forbid) if q.cell in answered else []
         got = [o for o, _ in outcomes[qid]]
         res.points = 0.0 if banned or tampering else q.score(got)
         if banned:
             res.note = (f"uses coursekit's own {', '.join(banned)}, which this question asks you "
                         "to write yourself: 0 points")
-        elif qid not in answered:
+        elif q.cell not in answered:
             res.note = "answer cell missing"
         elif got and all(o.message.startswith("not implemented") for o in got):
             res.note = "not implemented yet"

@@ -9,15 +9,30 @@ import numpy as np
 import pytest
 import torch
 
-from coursekit.deeptraffic import (Agent, NetFileError, TrainingConfig, default_config, evaluate,
-                                   load_agent, train)
-from coursekit.deeptraffic.brain import (Brain, ConvNetJSSGD, ReplayMemory, build_network,
-                                         epsilon_schedule, net_input, net_input_size, td_loss,
-                                         td_target)
+from coursekit.deeptraffic import (
+    Agent,
+    NetFileError,
+    TrainingConfig,
+    default_config,
+    evaluate,
+    load_agent,
+    train,
+)
+from coursekit.deeptraffic.brain import (
+    Brain,
+    ConvNetJSSGD,
+    ReplayMemory,
+    build_network,
+    epsilon_schedule,
+    net_input,
+    net_input_size,
+    td_loss,
+    td_target,
+)
 from coursekit.deeptraffic.leaderboard import leaderboard
 
-SMALL = dict(train_iterations=4000, learning_steps_total=3000, learning_steps_burnin=300,
-             start_learn_threshold=300, n_roads=16, learning_rate=0.003)
+SMALL = {"train_iterations": 4000, "learning_steps_total": 3000, "learning_steps_burnin": 300,
+         "start_learn_threshold": 300, "n_roads": 16, "learning_rate": 0.003}
 
 
 # -- net input ------------------------------------------------------------------------------
@@ -92,7 +107,7 @@ def test_replay_memory_fills_in_order_then_replaces_random_slots():
     for slot, action in zip(np.random.default_rng(0).integers(0, 4, 2), [8, 9]):
         expected[slot] = action
     assert len(memory) == 4 and list(memory.actions) == expected
-    states, actions, rewards, next_states = memory.sample(5, batches=3)
+    states, actions, _, _ = memory.sample(5, batches=3)
     assert states.shape == (3, 5, 2) and actions.shape == (3, 5)
 
 
@@ -155,20 +170,20 @@ def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
 
 
 @pytest.mark.parametrize("changes, message", [
-    (dict(layer_defs=[{"type": "fc", "num_neurons": 10}]), "last layer must be"),
-    (dict(layer_defs=[{"type": "conv", "num_neurons": 3},
-                      {"type": "regression", "num_neurons": 5}]), "not supported"),
-    (dict(layer_defs=[{"type": "fc", "num_neurons": 10, "activation": "maxout"},
-                      {"type": "regression", "num_neurons": 5}]), "activation"),
-    (dict(layer_defs=[{"type": "regression", "num_neurons": 4}]), "5 neurons"),
-    (dict(layer_defs=[{"type": "input", "out_depth": 31},
-                      {"type": "regression", "num_neurons": 5}]), "out_depth 31"),
-    (dict(gamma=1.5), "gamma"),
-    (dict(patches_ahead=-1), "patches_ahead"),
-    (dict(other_agents=10), "other_agents"),
-    (dict(learning_steps_burnin=20000), "learning_steps_burnin"),
-    (dict(random_action_distribution=[0.5, 0.5]), "random_action_distribution"),
-    (dict(optimizer="rmsprop"), "optimizer"),
+    ({"layer_defs": [{"type": "fc", "num_neurons": 10}]}, "last layer must be"),
+    ({"layer_defs": [{"type": "conv", "num_neurons": 3},
+                     {"type": "regression", "num_neurons": 5}]}, "not supported"),
+    ({"layer_defs": [{"type": "fc", "num_neurons": 10, "activation": "maxout"},
+                     {"type": "regression", "num_neurons": 5}]}, "activation"),
+    ({"layer_defs": [{"type": "regression", "num_neurons": 4}]}, "5 neurons"),
+    ({"layer_defs": [{"type": "input", "out_depth": 31},
+                     {"type": "regression", "num_neurons": 5}]}, "out_depth 31"),
+    ({"gamma": 1.5}, "gamma"),
+    ({"patches_ahead": -1}, "patches_ahead"),
+    ({"other_agents": 10}, "other_agents"),
+    ({"learning_steps_burnin": 20000}, "learning_steps_burnin"),
+    ({"random_action_distribution": [0.5, 0.5]}, "random_action_distribution"),
+    ({"optimizer": "rmsprop"}, "optimizer"),
 ])
 def test_bad_settings_are_refused_with_a_clear_message(changes, message):
     with pytest.raises((ValueError, TypeError), match=message):
@@ -294,17 +309,17 @@ def test_cli_train_then_evaluate_a_net_file(tmp_path):
                       "lanes_side = 2\n")
     out = tmp_path / "net.pt"
     run = [sys.executable, "-m", "coursekit.cli", "deeptraffic"]
-    done = subprocess.run(run + ["train", str(config), "--out", str(out)], capture_output=True,
+    done = subprocess.run(run + ["train", str(config), "--out", str(out)], capture_output=True, check=False,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert load_agent(out).config.lanes_side == 2
     done = subprocess.run(run + ["evaluate", str(out), "--runs", "10", "--frames", "300"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, check=False, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "score" in done.stdout
     bad = tmp_path / "bad.py"
     bad.write_text("gamma = 3\n")
-    done = subprocess.run(run + ["train", str(bad), "--out", str(out)], capture_output=True,
+    done = subprocess.run(run + ["train", str(bad), "--out", str(out)], capture_output=True, check=False,
                           text=True, timeout=300)
     assert done.returncode == 2 and "gamma must be" in done.stderr
 

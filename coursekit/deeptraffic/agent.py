@@ -30,7 +30,7 @@ import torch
 
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
 
-__all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "load_agent"]
+__all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "agent_from_data", "load_agent"]
 
 FORMAT = "coursekit-deeptraffic-net"
 VERSION = 1
@@ -104,6 +104,12 @@ class Agent:
 
     # -- the file ---------------------------------------------------------------------------
 
+    def to_data(self) -> dict:
+        """The config and the weights as plain data (dicts, lists, numpy arrays)."""
+        return {"config": self.config.to_dict(),
+                "state_dict": {k: v.detach().numpy().copy()
+                               for k, v in self.net.state_dict().items()}}
+
     def save(self, path) -> Path:
         """Write config, weights and training record to ``path`` (atomically)."""
         path = Path(path)
@@ -145,7 +151,7 @@ def load_agent(path, config: TrainingConfig | None = None) -> Agent:
                            f"most {MAX_FILE_BYTES} bytes")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # any unreadable or non-data file: say what it is not
+    except Exception as exc:  # noqa: BLE001 -- any unreadable or non-data file: say so
         raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (saved with "
                            f"Agent.save): {type(exc).__name__}: {str(exc)[:300]}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -155,26 +161,41 @@ def load_agent(path, config: TrainingConfig | None = None) -> Agent:
         raise NetFileError(f"{path}: net file version {data.get('version')!r}, this coursekit "
                            f"reads version {VERSION}")
     try:
+        return agent_from_data(data, config)
+    except NetFileError as exc:
+        raise NetFileError(f"{path}: {exc}") from None
+
+
+def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
+    """An Agent from plain data ``{"config": dict, "state_dict": {name: tensor or array}}``
+    (what ``Agent.to_data`` and the net file hold), checked against the config's layers."""
+    if not isinstance(data, dict):
+        raise NetFileError(f"a net is a dict with 'config' and 'state_dict', got "
+                           f"{type(data).__name__}")
+    try:
         saved = TrainingConfig.from_dict(data["config"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise NetFileError(f"{path}: its config is not valid: {exc}") from None
+        raise NetFileError(f"its config is not valid: {exc}") from None
     if config is not None:
         diffs = [f"{k}: file {getattr(saved, k)!r}, config {getattr(config, k)!r}"
                  for k in NET_SETTINGS if getattr(saved, k) != getattr(config, k)]
         if diffs:
-            raise NetFileError(f"{path} does not match the config: " + "; ".join(diffs))
+            raise NetFileError("it does not match the config: " + "; ".join(diffs))
     net = build_network(saved)
     state = data.get("state_dict")
+    if isinstance(state, dict):
+        state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32))
+                 if isinstance(v, (np.ndarray, list)) else v for k, v in state.items()}
     expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
     if not isinstance(state, dict) or set(state) != set(expected) or any(
             not isinstance(state[k], torch.Tensor) or tuple(state[k].shape) != shape
             for k, shape in expected.items()):
         got = {k: tuple(v.shape) if isinstance(v, torch.Tensor) else type(v).__name__
                for k, v in (state.items() if isinstance(state, dict) else [])}
-        raise NetFileError(f"{path}: the weights do not fit the config's layers: expected "
+        raise NetFileError(f"the weights do not fit the config's layers: expected "
                            f"{expected}, got {got}")
     if not all(torch.isfinite(v).all() for v in state.values()):
-        raise NetFileError(f"{path}: the weights contain NaN or infinity")
+        raise NetFileError("the weights contain NaN or infinity")
     net.load_state_dict({k: v.float() for k, v in state.items()})
     record = data.get("record") if isinstance(data.get("record"), dict) else {}
     return Agent(saved, net, record)

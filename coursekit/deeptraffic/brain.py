@@ -141,7 +141,7 @@ class TrainingConfig:
     n_roads: int = 32
 
     def __post_init__(self):
-        self.game  # checks the game parameters
+        _ = self.game  # checks the game parameters
         for name in ("train_iterations", "experience_size", "learning_steps_total",
                      "batch_size", "n_roads"):
             _check_int(self, name, 1)
@@ -397,19 +397,27 @@ class ConvNetJSSGD:
     def __init__(self, net: nn.Module, learning_rate: float, momentum: float, l2_decay: float,
                  batch_size: int):
         self.params = list(net.parameters())
-        self.decay = [l2_decay if p.ndim > 1 else 0.0 for p in self.params]
+        self.weights = [p for p in self.params if p.ndim > 1]  # biases are not decayed
         self.lr, self.momentum, self.batch = learning_rate, momentum, batch_size
+        self.l2_decay = l2_decay
         self.velocity = [torch.zeros_like(p) for p in self.params]
 
     @torch.no_grad()
     def step(self, grads) -> None:
-        for p, g, decay, v in zip(self.params, grads, self.decay, self.velocity):
-            g = (g + decay * p) / self.batch
-            if self.momentum > 0:
-                v.mul_(self.momentum).sub_(g, alpha=self.lr)
-                p.add_(v)
-            else:
-                p.sub_(g, alpha=self.lr)
+        # One call per operation for all parameters at once (torch._foreach_*): a small net's
+        # update costs the call overhead, not the arithmetic.
+        lr, b = self.lr, self.batch
+        if self.momentum > 0:
+            decay = [self.l2_decay * p if p.ndim > 1 else torch.zeros_like(p)
+                     for p in self.params]
+            steps = torch._foreach_div(torch._foreach_add(list(grads), decay), b)
+            torch._foreach_mul_(self.velocity, self.momentum)
+            torch._foreach_add_(self.velocity, steps, alpha=-lr)
+            torch._foreach_add_(self.params, self.velocity)
+        else:  # w -= lr * (g + l2 * w) / b, i.e. w *= 1 - lr * l2 / b, then w -= lr / b * g
+            if self.l2_decay:
+                torch._foreach_mul_(self.weights, 1.0 - lr * self.l2_decay / b)
+            torch._foreach_add_(self.params, list(grads), alpha=-lr / b)
 
 
 class Brain:

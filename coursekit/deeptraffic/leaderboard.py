@@ -69,7 +69,7 @@ def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: in
         for future, batch in futures.items():
             try:
                 results = future.result()
-            except Exception as exc:  # a net that loads but cannot drive: report, go on
+            except Exception as exc:  # noqa: BLE001 -- a net that cannot drive: report it
                 for p in batch:
                     rows[str(p)]["error"] = f"evaluation failed: {type(exc).__name__}: {exc}"
                 results = []
@@ -95,9 +95,9 @@ def _write(rows, out: Path, mode, runs, frames) -> None:
         writer.writeheader()
         writer.writerows({k: r[k] for k in fields} for r in rows)
     os.replace(tmp, out / "leaderboard.csv")
-    lines = [f"# DeepTraffic leaderboard\n",
-             f"{runs} runs x {frames} frames, {mode} mode; score = the original's (median run, "
-             f"mph). Pass mark {PASS_MARK:.0f} mph.\n",
+    lines = ["# DeepTraffic leaderboard\n",
+             (f"{runs} runs x {frames} frames, {mode} mode; score = the original's (median "
+              f"run, mph). Pass mark {PASS_MARK:.0f} mph.\n"),
              "| rank | submission | score (mph) | mean | run-to-run std | passed |",
              "|---:|---|---:|---:|---:|:---:|"]
     for r in rows:

@@ -1,0 +1,133 @@
+"""Lab 3's checks: independent answers pass, wrong ones fail, the net travels as data, and the
+solution and the blank lab grade as they should."""
+
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+import torch
+
+from coursekit.checking import decode, encode
+from coursekit.deeptraffic import Agent, default_config
+from coursekit.deeptraffic.brain import build_network
+from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.labs.lab3 import PASS_MARK, lab, net_score
+from coursekit.notebooks import make_student_notebook, read_lab
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLUTION = ROOT / "solutions" / "lab3_deeptraffic.ipynb"
+
+
+@pytest.fixture(scope="module")
+def all_cases():
+    _, graded_lab = load_lab(str(SOLUTION))
+    rng = np.random.default_rng(2025)
+    return {qid: q.cases(rng) for qid, q in graded_lab.questions.items()}
+
+
+# Student-style answers, written with loops rather than as the references are.
+def td_target(rewards, next_q, gamma):
+    return np.array([r + gamma * max(row) for r, row in zip(rewards, next_q)])
+
+
+def td_loss(q, actions, targets):
+    return sum(0.5 * (q[i][a] - y) ** 2 for i, (a, y) in enumerate(zip(actions, targets)))
+
+
+def epsilon_at(age, burnin, total, epsilon_min):
+    if age <= burnin:
+        return 1.0
+    return max(epsilon_min, 1.0 - (age - burnin) / (total - burnin))
+
+
+def epsilon_greedy(q_values, epsilon, u_explore, u_action):
+    out = []
+    for row, ue, ua in zip(q_values, u_explore, u_action):
+        out.append(int(ua * len(row)) if ue < epsilon else int(np.argmax(row)))
+    return np.array(out)
+
+
+def replay_slot(n_stored, capacity, u):
+    return n_stored if n_stored < capacity else int(u * capacity)
+
+
+def sample_batch(states, actions, rewards, next_states, n_stored, u):
+    i = [int(x * n_stored) for x in u]
+    return states[i], actions[i], rewards[i], next_states[i]
+
+
+ANSWERS = {"q1": td_target, "q2": td_loss, "q3": epsilon_at, "q4": epsilon_greedy,
+           "q5": replay_slot, "q6": sample_batch}
+
+WRONG = {
+    "q1": lambda r, nq, g: r + g * nq.mean(axis=1),                       # mean, not max
+    "q2": lambda q, a, y: float(0.5 * np.sum((q.max(axis=1) - y) ** 2)),  # not the taken action
+    "q3": lambda age, b, t, m: max(m, 1.0 - age / t),                     # forgets the burn-in
+    "q4": lambda q, e, ue, ua: np.where(ue > e, np.floor(ua * 5), q.argmax(axis=1)),
+    "q5": lambda n, c, u: n % c,                                          # a ring buffer
+    "q6": lambda s, a, r, s2, n, u: (s[:len(u)], a[:len(u)], r[:len(u)], s2[:len(u)]),
+}
+
+
+def _run(question, case, answer):
+    got = decode(encode(answer(*case.args, **case.kwargs)))
+    return question.judge_answer(case, got)
+
+
+@pytest.mark.parametrize("qid", sorted(ANSWERS))
+def test_independent_answers_pass_public_and_hidden_cases(all_cases, qid):
+    assert len(all_cases[qid]) > len(lab[qid].cases())  # hidden cases came from the notebook
+    for case in all_cases[qid]:
+        outcome = _run(lab[qid], case, ANSWERS[qid])
+        assert outcome.passed, (qid, case.description, outcome.message)
+
+
+@pytest.mark.parametrize("qid", sorted(WRONG))
+def test_wrong_answers_are_rejected(all_cases, qid):
+    failed = [not _run(lab[qid], case, WRONG[qid]).passed for case in all_cases[qid]]
+    assert any(failed), qid
+
+
+def test_a_net_travels_as_data_and_is_judged_by_its_score():
+    config = default_config()
+    agent = Agent(config, build_network(config, torch.Generator().manual_seed(0)))
+    data = encode(agent)
+    assert "__deeptraffic_agent__" in data
+    back = decode(data)
+    x = np.random.default_rng(0).random((20, 30))
+    assert np.array_equal(back(x), agent(x))
+    score = net_score(back)
+    assert score < PASS_MARK  # an untrained net is slow
+    outcome = lab["q7"].judge_answer(lab["q7"].cases()[0], back)
+    assert not outcome.passed and f"{score:.2f} mph" in outcome.message
+    assert "expected my_net" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+
+
+def test_a_forged_net_is_refused_not_run():
+    data = encode(Agent(default_config(), build_network(default_config())))
+    data["__deeptraffic_agent__"]["__dict__"]["config"]["__dict__"]["layer_defs"] = \
+        {"__dict__": {"type": "os.system"}}
+    with pytest.raises(ValueError):
+        decode(data)
+
+
+def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
+    submissions = tmp_path / "submissions"
+    submissions.mkdir()
+    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
+    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
+    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
+                    options=GradeOptions(timeout=600, cell_timeout=400), progress=False)
+    by_name = {Path(r["file"]).stem: r for r in records}
+    solution, blank = by_name["solution"], by_name["blank"]
+    assert solution["status"] == "graded", solution["notes"]
+    questions = solution["questions"]
+    for qid in ANSWERS:
+        assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
+        assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
+    assert questions["q7"]["points"] == 4, questions["q7"]  # the solution's net passes 65 mph
+    assert questions["q8"]["points"] >= 1, questions["q8"]  # and 68 mph
+    assert blank["status"] == "graded" and blank["total"] == 0
+    for qid in ANSWERS:
+        assert blank["questions"][qid]["note"] == "not implemented yet", qid
