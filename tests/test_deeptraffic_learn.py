@@ -340,3 +340,26 @@ def test_leaderboard_ranks_good_nets_and_reports_bad_files(tmp_path, trained):
     table = (tmp_path / "out" / "leaderboard.md").read_text()
     assert "| 1 | alice |" in table and "carol.pt" in table
     assert (tmp_path / "out" / "leaderboard.csv").read_text().startswith("rank,submission")
+
+
+def test_convnetjs_sgd_classic_momentum():
+    net = torch.nn.Sequential(torch.nn.Linear(1, 1))
+    with torch.no_grad():
+        net[0].weight[:] = 1.0
+        net[0].bias[:] = 0.0
+    sgd = ConvNetJSSGD(net, learning_rate=0.1, momentum=0.9, l2_decay=0.0, batch_size=2)
+    w = net[0].weight
+    sgd.step([torch.tensor([[2.0]]), torch.tensor([0.0])])  # dw = -0.1 * 2 / 2 = -0.1
+    assert w.item() == pytest.approx(0.9)
+    sgd.step([torch.tensor([[2.0]]), torch.tensor([0.0])])  # dw = 0.9 * -0.1 - 0.1 = -0.19
+    assert w.item() == pytest.approx(0.71)
+
+
+def test_keep_best_returns_the_best_validated_net():
+    from coursekit.deeptraffic.train import validate
+
+    cfg = default_config(**dict(SMALL, train_iterations=1600, start_learn_threshold=200))
+    agent = train(cfg, seed=1, progress=False, keep_best=800, validation_runs=8)
+    scores = [score for _, score in agent.record["validation"]]
+    assert len(scores) == 2 and agent.record["best_validation"] == max(scores)
+    assert validate(agent, 8) == max(scores)  # the returned weights are the best ones

@@ -36,7 +36,8 @@ from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import FRAMES_PER_DECISION
 from coursekit.deeptraffic.decisions import DecisionSim
 
-__all__ = ["LearningCurve", "config_from_file", "plot_record", "train", "training_run_frames"]
+__all__ = ["LearningCurve", "config_from_file", "plot_record", "train", "training_run_frames",
+           "validate"]
 
 RECORD_KEYS = ("decisions", "reward", "mph", "epsilon", "loss", "seconds")
 
@@ -59,10 +60,29 @@ def _one_thread():
         torch.set_num_threads(before)
 
 
+VALIDATION_SEED = 10**6  # validation roads are seeded 10**6 + k: never the evaluation's 1..500
+
+
+def validate(agent, runs: int = 50, frames: int = 2000) -> float:
+    """The evaluation's score (median run, mph) on ``runs`` roads of its own, seeded
+    ``VALIDATION_SEED + 1 ..``: a check during training that never sees the evaluation roads."""
+    from coursekit.deeptraffic.evaluate import score_of_runs
+    from coursekit.deeptraffic.sim import Simulation
+
+    sim = Simulation(runs, agent.config.game)
+    sim.reset(VALIDATION_SEED + np.arange(1, runs + 1),
+              np.random.default_rng(VALIDATION_SEED).random((runs, 40)))
+    agent.reset()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(frames):
+            sim.frame(agent)
+    return score_of_runs(sim.run_scores())
+
+
 def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = True, *,
           n_roads: int | None = None, progress: bool = True, live: bool = False,
           log_every: int | None = None, checkpoint=None, checkpoint_every: int | None = None,
-          callback=None) -> Agent:
+          callback=None, keep_best: int = 0, validation_runs: int = 50) -> Agent:
     """Train a DeepTraffic net; returns the trained :class:`Agent`.
 
     config: the course page's settings (default: the course's default network). seed: the
@@ -71,6 +91,11 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     redrawn in the notebook. log_every: decisions per point of the training record (default:
     100 points). checkpoint / checkpoint_every: save the agent to this file every so many
     decisions, and at the end. callback(agent, record) is called at each record point.
+
+    keep_best: every this many decisions (0: never), score the greedy net on
+    ``validation_runs`` validation roads (:func:`validate`) and return the best net seen, as
+    DQN's authors report their best evaluated network (Mnih et al. 2015); the validation
+    roads are not the evaluation's, so the choice does not flatter the evaluation score.
 
     Stopping it (Ctrl-C, or the notebook's stop button) returns the agent as it is, marked
     ``record["interrupted"] = True`` (and saved to the checkpoint): a trained net is not lost.
@@ -89,7 +114,8 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     agent = Agent(config, brain.net)
     record = {k: [] for k in RECORD_KEYS}
     record.update(seed=seed, faithful=faithful, n_roads=roads, run_scores=[],
-                  interrupted=False, train_iterations=config.train_iterations)
+                  interrupted=False, train_iterations=config.train_iterations,
+                  validation=[])
     agent.record = record
     curve = LearningCurve() if live else None
     bar = tqdm(total=steps * roads, desc="training", unit="decision", disable=not progress,
@@ -102,6 +128,7 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     start = time.perf_counter()
     window_reward, window_mph, window_n, next_log = 0.0, 0.0, 0, log_every
     next_save = checkpoint_every or math.inf
+    next_check, best = keep_best or math.inf, (-math.inf, None)
     with _one_thread():
         try:
             obs = new_episode()
@@ -128,6 +155,12 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
                         curve.update(record)
                     if callback is not None:
                         callback(agent, record)
+                if decisions >= next_check or (keep_best and step == steps - 1):
+                    score = validate(agent, validation_runs)  # greedy: epsilon_test_time
+                    record["validation"].append([decisions, score])
+                    if score > best[0]:
+                        best = (score, {k: v.clone() for k, v in brain.net.state_dict().items()})
+                    next_check += keep_best
                 if checkpoint is not None and decisions >= next_save:
                     agent.save(checkpoint)
                     next_save += checkpoint_every
@@ -135,6 +168,9 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
             record["interrupted"] = True
         finally:
             bar.close()
+    if best[1] is not None:
+        brain.net.load_state_dict(best[1])
+        record["best_validation"] = best[0]
     record["seconds_total"] = time.perf_counter() - start
     record["sgd_steps"] = brain.sgd_steps
     if checkpoint is not None:
