@@ -31,13 +31,14 @@ import copy
 import math
 import sys
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Lab", "Question", "Case", "Outcome", "encode", "decode", "compare", "EncodeError"]
+__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "compare", "decode", "encode"]
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 
@@ -86,6 +87,10 @@ def encode(value: Any, _depth: int = 0) -> Any:
     if f"{type(value).__module__}.{type(value).__qualname__}" == "coursekit.deeptraffic.agent.Agent":
         # a trained DeepTraffic net travels as its config and weights: data, never code
         return {"__deeptraffic_agent__": encode(value.to_data(), _depth + 1)}
+    if f"{type(value).__module__}.{type(value).__qualname__}" == \
+            "coursekit.driving.agents.common.Policy":
+        # a trained driving policy travels as its configs and weights: data, never code
+        return {"__driving_policy__": encode(value.to_data(), _depth + 1)}
     raise EncodeError(f"a {type(value).__module__}.{type(value).__qualname__} object")
 
 
@@ -112,6 +117,10 @@ def decode(data: Any) -> Any:
         from coursekit.deeptraffic.agent import agent_from_data
 
         return agent_from_data(decode(data["__deeptraffic_agent__"]))
+    if "__driving_policy__" in data:
+        from coursekit.driving.agents.common import policy_from_data
+
+        return policy_from_data(decode(data["__driving_policy__"]))
     raise ValueError(f"not plain data: {sorted(data)}")
 
 
@@ -187,7 +196,7 @@ class Case:
                 "description": self.description}
 
     @classmethod
-    def from_data(cls, data: dict) -> "Case":
+    def from_data(cls, data: dict) -> Case:
         return cls(*decode(data["args"]), description=data["description"],
                    **decode(data["kwargs"]))
 
@@ -297,7 +306,7 @@ class Lab:
         return sum(q.points for q in self.questions.values())
 
     # -- students ------------------------------------------------------------------------------
-    def check(self, qid: str, answer=_MISSING_ARG, *, quiet: bool = False) -> "CheckReport":
+    def check(self, qid: str, answer=_MISSING_ARG, *, quiet: bool = False) -> CheckReport:
         """Run the public checks of question ``qid`` on ``answer`` and print what happened.
 
         ``answer`` is the student's function (or, for analysis questions, their value); left

@@ -1,0 +1,126 @@
+"""DDPG: deep deterministic policy gradient (Lillicrap et al. 2016), for continuous steering.
+
+An **actor** mu(s) (a network with a tanh output: the steering command) and a **critic**
+Q(s, a) (a network of the observation and the command) learn from a replay buffer:
+
+* critic: regress Q(s, a) on y = r + gamma (1 - terminal) Q'(s', mu'(s')) (mean squared
+  error), where Q' and mu' are **target networks**;
+* actor: follow the critic uphill, minimising ``-mean Q(s, mu(s))`` (:func:`actor_loss`,
+  the deterministic policy gradient of Silver et al. 2014);
+* targets: **soft updates** w' <- tau w + (1 - tau) w' after every step (:func:`soft_update`);
+* exploration: Gaussian **noise** of standard deviation ``noise`` added to the command
+  (Lillicrap et al. used Ornstein-Uhlenbeck noise; plain Gaussian noise works as well,
+  Fujimoto et al. 2018).
+
+Observations: ``{"mode": "state"}`` by default (see :mod:`.dqn`). Reward: progress in m.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from coursekit.driving.agents.common import (
+    Observer,
+    Policy,
+    ReplayBuffer,
+    Stopwatch,
+    check_positive,
+    torch_threads,
+)
+from coursekit.driving.agents.dqn import make_net
+from coursekit.driving.sim import DrivingSim
+from coursekit.driving.tracks import training_tracks
+
+__all__ = ["actor_loss", "critic_loss", "soft_update", "train_ddpg"]
+
+
+def critic_loss(critic, target_critic, target_actor, batch, gamma: float) -> torch.Tensor:
+    """MSE of Q(s, a) against r + gamma (1 - terminal) Q'(s', tanh(mu'(s')))."""
+    s, a, r, s2, terminal = batch
+    with torch.no_grad():
+        a2 = torch.tanh(target_actor(s2))
+        y = r + gamma * (1 - terminal) * target_critic(torch.cat([s2.flatten(1), a2], 1))[:, 0]
+    return F.mse_loss(critic(torch.cat([s.flatten(1), a], 1))[:, 0], y)
+
+
+def actor_loss(actor, critic, states) -> torch.Tensor:
+    """-mean Q(s, mu(s)): the actor's commands should have high values."""
+    a = torch.tanh(actor(states))
+    return -critic(torch.cat([states.flatten(1), a], 1)).mean()
+
+
+def soft_update(target, source, tau: float) -> None:
+    """target <- tau source + (1 - tau) target, parameter by parameter."""
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.mul_(1 - tau).add_(s, alpha=tau)
+
+
+def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64, 64),
+               gamma: float = 0.98, actor_lr: float = 1e-3, critic_lr: float = 1e-3,
+               tau: float = 0.005, noise: float = 0.3, batch_size: int = 128,
+               buffer_size: int = 100_000, learn_start: int = 200, episode_steps: int = 1000,
+               tracks=None, seed: int = 0, progress: bool = False, log_every: int = 100,
+               checkpoint=None) -> Policy:
+    """Train a DDPG driver for ``steps`` loop steps of ``n_cars`` cars (one update of critic,
+    actor and targets per step). Returns the actor as a Policy ("tanh" head); its record:
+    per ``log_every`` steps the losses and the mean distance of the episodes that ended."""
+    check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, tau=tau)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    observer = Observer(observation or {"mode": "state"})
+    actor, critic = make_net(observer, 1, hidden), make_net(observer, 1, hidden, 1)
+    target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=actor_lr)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=critic_lr)
+    buffer = ReplayBuffer(buffer_size, (observer.frames,) * (observer.frames > 1)
+                          + observer.shape, action_shape=(1,), action_dtype=np.float32)
+    sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=episode_steps)
+    sim.reset(seed=rng)
+    obs = observer.observe(sim)
+    record = {"step": [], "critic_loss": [], "actor_loss": [], "distance": [], "seconds": 0.0}
+    losses, finished, clock = [], [], Stopwatch()
+    with torch_threads(1):
+        for step in tqdm(range(steps), desc="DDPG", disable=not progress):
+            with torch.no_grad():
+                a = torch.tanh(actor(torch.as_tensor(obs)))[:, 0].numpy()
+            a = np.clip(a + noise * rng.standard_normal(n_cars), -1, 1).astype(np.float32)
+            reward, terminated, _ = sim.step(a)
+            next_obs = observer.observe(sim)
+            buffer.add(obs, a[:, None], reward, next_obs, terminated)
+            if sim.done.any():
+                finished.extend(sim.distance[sim.done].tolist())
+                cars = np.flatnonzero(sim.done)
+                sim.reset(seed=rng, cars=cars)
+                next_obs = observer.restart(sim, next_obs, cars)
+            obs = next_obs
+            if step >= learn_start:
+                batch = buffer.sample(batch_size, rng)
+                c_loss = critic_loss(critic, target_critic, target_actor, batch, gamma)
+                critic_opt.zero_grad()
+                c_loss.backward()
+                critic_opt.step()
+                a_loss = actor_loss(actor, critic, batch[0])
+                actor_opt.zero_grad()
+                a_loss.backward()
+                actor_opt.step()
+                soft_update(target_actor, actor, tau)
+                soft_update(target_critic, critic, tau)
+                losses.append((c_loss.item(), a_loss.item()))
+            if (step + 1) % log_every == 0:
+                c, a_ = np.mean(losses, axis=0) if losses else (np.nan, np.nan)
+                record["step"].append(step + 1)
+                record["critic_loss"].append(float(c))
+                record["actor_loss"].append(float(a_))
+                record["distance"].append(float(np.mean(finished)) if finished else float("nan"))
+                losses, finished = [], []
+    record["seconds"] = clock()
+    policy = Policy(actor, "tanh", observer.spec, record=record)
+    if checkpoint is not None:
+        policy.save(checkpoint)
+    return policy

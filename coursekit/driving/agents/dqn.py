@@ -1,0 +1,147 @@
+"""Deep Q-learning with the steering discretised to five commands (Mnih et al. 2015, DQN).
+
+The HKUST 2018 student project steered with {-0.7, -0.3, 0, 0.3, 0.7} (``STEERING``); so
+does this agent. A network ``Q(s; w)`` outputs one value per command; the car takes the
+command of the largest value (epsilon-greedy while learning, epsilon from a
+:mod:`coursekit.schedules` schedule). DQN's two stabilisers:
+
+* **experience replay** (Lin 1992): transitions of all cars go into a ring buffer and the
+  network learns from batches drawn uniformly from it (:class:`~.common.ReplayBuffer`);
+* a **target network** ``Q(s; w-)``, a copy of the network refreshed every
+  ``target_every`` updates, computes the targets ``y = r + gamma (1 - terminal)
+  max_a' Q(s', a'; w-)`` (terminal: the car left the road; a truncated episode still
+  bootstraps). The loss is the Huber loss of Q(s, a; w) - y on the taken actions
+  (:func:`dqn_loss`).
+
+Observations: ``{"mode": "state"}`` by default (lateral offset, heading error, curvature
+ahead), optionally stacked ``frames``; any mode works (a camera spec gets a PilotNet).
+Many cars drive at once: one step of the loop is one step of every car and one update.
+Reward: the simulator's own, progress along the track in m (0.5 a step at full speed).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from coursekit.driving.agents.common import (
+    Observer,
+    Policy,
+    ReplayBuffer,
+    Stopwatch,
+    check_positive,
+    torch_threads,
+)
+from coursekit.driving.agents.networks import MLP, PilotNet
+from coursekit.driving.sim import DrivingSim
+from coursekit.driving.tracks import training_tracks
+from coursekit.schedules import Linear, as_schedule
+
+__all__ = ["STATE_SCALE", "STEERING", "dqn_loss", "epsilon_greedy", "make_net", "train_dqn"]
+
+STEERING = (-0.7, -0.3, 0.0, 0.3, 0.7)
+#: input scaling of the state observation: lateral offset (m), heading error (rad), curvatures
+STATE_SCALE = [0.3, 2.0, 10.0, 10.0, 10.0, 10.0]
+
+
+def make_net(observer: Observer, outputs: int, hidden=(64, 64), extra_inputs: int = 0):
+    """A PilotNet for camera images, else an MLP (state observations scaled by STATE_SCALE,
+    rays by 1/30) with ``extra_inputs`` more inputs of scale 1 (a critic's action)."""
+    spec = observer.spec
+    if spec["mode"] == "camera" and extra_inputs == 0:
+        h, w = observer.shape
+        return PilotNet(height=h, width=w, frames=observer.frames, outputs=outputs)
+    d = int(np.prod(observer.shape)) * observer.frames
+    if spec["mode"] == "state" and observer.shape == (6,):
+        scale = STATE_SCALE * observer.frames
+    elif spec["mode"] == "rays":
+        scale = [1 / 30] * d
+    else:
+        scale = [1 / 255] * d
+    return MLP(d + extra_inputs, outputs, hidden, scale + [1.0] * extra_inputs)
+
+
+def dqn_loss(q, actions, rewards, next_q_target, terminal, gamma: float) -> torch.Tensor:
+    """Huber loss between Q(s, a) and y = r + gamma (1 - terminal) max_a' Q_target(s', a').
+
+    q, next_q_target: (B, n_actions); actions: (B,) int64; rewards, terminal: (B,) floats.
+    """
+    with torch.no_grad():
+        target = rewards + gamma * (1 - terminal) * next_q_target.max(dim=1).values
+    taken = q.gather(1, actions[:, None]).squeeze(1)
+    return F.smooth_l1_loss(taken, target)
+
+
+def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
+    """Per row of q_values (N, n_actions): a random action with probability epsilon, else the
+    best one."""
+    n, k = q_values.shape
+    explore = rng.random(n) < epsilon
+    return np.where(explore, rng.integers(0, k, size=n), q_values.argmax(axis=1))
+
+
+def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STEERING,
+              hidden=(64, 64), gamma: float = 0.98, lr: float = 1e-3, batch_size: int = 128,
+              buffer_size: int = 100_000, learn_start: int = 200, target_every: int = 250,
+              epsilon=None, episode_steps: int = 1000, tracks=None, seed: int = 0,
+              progress: bool = False, log_every: int = 100, checkpoint=None) -> Policy:
+    """Train a DQN driver for ``steps`` loop steps of ``n_cars`` cars (see the module
+    docstring); epsilon: a schedule of the step (default Linear(1, 0.05) over the first
+    half). Returns the greedy Policy ("q" head); its record: per ``log_every`` steps the
+    loss, epsilon and the mean distance of the episodes that ended."""
+    check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, gamma=gamma, lr=lr)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    observer = Observer(observation or {"mode": "state"})
+    net = make_net(observer, len(actions), hidden)
+    target_net = copy.deepcopy(net)
+    optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+    epsilon = as_schedule(epsilon) if epsilon is not None else Linear(1.0, 0.05, steps // 2)
+    obs_dtype = np.uint8 if observer.spec["mode"] in ("camera", "topdown") else np.float32
+    buffer = ReplayBuffer(buffer_size, (observer.frames,) * (observer.frames > 1)
+                          + observer.shape, obs_dtype)
+    sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=episode_steps)
+    sim.reset(seed=rng)
+    obs = observer.observe(sim)
+    record = {"step": [], "loss": [], "epsilon": [], "distance": [], "seconds": 0.0}
+    losses, finished, clock = [], [], Stopwatch()
+    with torch_threads(1):
+        for step in tqdm(range(steps), desc="DQN", disable=not progress):
+            with torch.no_grad():
+                q = net(torch.as_tensor(obs)).numpy()
+            a = epsilon_greedy(q, epsilon(step), rng)
+            reward, terminated, _ = sim.step(np.asarray(actions)[a])
+            next_obs = observer.observe(sim)
+            buffer.add(obs, a, reward, next_obs, terminated)
+            if sim.done.any():
+                finished.extend(sim.distance[sim.done].tolist())
+                cars = np.flatnonzero(sim.done)
+                sim.reset(seed=rng, cars=cars)
+                next_obs = observer.restart(sim, next_obs, cars)
+            obs = next_obs
+            if step >= learn_start:
+                s, a_, r, s2, term = buffer.sample(batch_size, rng)
+                with torch.no_grad():
+                    next_q = target_net(s2)
+                loss = dqn_loss(net(s), a_, r, next_q, term, gamma)
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+                losses.append(loss.item())
+                if (step - learn_start) % target_every == 0:
+                    target_net.load_state_dict(net.state_dict())
+            if (step + 1) % log_every == 0:
+                record["step"].append(step + 1)
+                record["loss"].append(float(np.mean(losses)) if losses else float("nan"))
+                record["epsilon"].append(float(epsilon(step)))
+                record["distance"].append(float(np.mean(finished)) if finished else float("nan"))
+                losses, finished = [], []
+    record["seconds"] = clock()
+    policy = Policy(net, "q", observer.spec, actions, record)
+    if checkpoint is not None:
+        policy.save(checkpoint)
+    return policy

@@ -1,0 +1,121 @@
+"""REINFORCE with a Gaussian steering policy (Williams 1992; Sutton & Barto 2018, ch. 13).
+
+The policy is a network with two heads, the mean mu(s) and the log standard deviation
+log sigma(s) of a Gaussian over a pre-steering value z; the car steers tanh(z) (so commands
+stay in [-1, 1]), and drives tanh(mu(s)) once trained (the "gaussian" head of
+:class:`~.common.Policy`). As in MIT 6.S191's driving lab, one update is:
+
+1. ``n_cars`` cars drive ``horizon`` steps (or until they leave the road), sampling
+   z ~ N(mu, sigma);
+2. the **reward-to-go** of each step, G_t = sum_k gamma^k r_{t+k} (Sutton & Barto
+   eq. 13.8: an action only answers for the rewards after it);
+3. a **baseline** b_t, the mean reward-to-go over the cars still driving at step t,
+   subtracted (S&B sec. 13.4: unbiased, less variance), and the advantages normalised;
+4. the loss ``-mean(log pi(z_t | s_t) * (G_t - b_t))`` (:func:`reinforce_loss`), one Adam
+   step with the gradient norm **clipped** to ``max_grad_norm``.
+
+Observations: ``{"mode": "state"}`` by default (see :mod:`.dqn`). Reward: progress in m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from coursekit.driving.agents.common import (
+    LOG_STD_RANGE,
+    Observer,
+    Policy,
+    Stopwatch,
+    check_positive,
+    torch_threads,
+)
+from coursekit.driving.agents.dqn import make_net
+from coursekit.driving.sim import DrivingSim
+from coursekit.driving.tracks import training_tracks
+
+__all__ = ["gaussian_log_prob", "reinforce_loss", "rewards_to_go", "train_reinforce"]
+
+
+def rewards_to_go(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
+    """G_t = r_t + gamma G_{t+1} along the first axis: rewards (T, N) -> (T, N)."""
+    out = torch.zeros_like(rewards)
+    running = torch.zeros_like(rewards[0])
+    for t in range(len(rewards) - 1, -1, -1):
+        running = rewards[t] + gamma * running
+        out[t] = running
+    return out
+
+
+def gaussian_log_prob(z, mean, log_std) -> torch.Tensor:
+    """log N(z; mean, exp(log_std)^2), elementwise."""
+    return -0.5 * ((z - mean) / log_std.exp()) ** 2 - log_std - 0.5 * np.log(2 * np.pi)
+
+
+def reinforce_loss(log_prob, returns, mask) -> torch.Tensor:
+    """The policy-gradient loss with a baseline: log_prob, returns, mask all (T, N); mask is 1
+    where the car was still driving. Baseline: the mean return of the driving cars at each
+    step; advantages normalised by their standard deviation."""
+    mask = mask.float()
+    count = mask.sum(dim=1, keepdim=True).clamp(min=1)
+    baseline = (returns * mask).sum(dim=1, keepdim=True) / count
+    advantage = (returns - baseline) * mask
+    std = (advantage.pow(2).sum() / mask.sum().clamp(min=1)).sqrt()
+    advantage = advantage / (std + 1e-8)
+    return -(log_prob * advantage.detach() * mask).sum() / mask.sum().clamp(min=1)
+
+
+def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
+                    observation=None, hidden=(64, 64), gamma: float = 0.99, lr: float = 3e-3,
+                    max_grad_norm: float = 1.0, tracks=None, seed: int = 0,
+                    progress: bool = False, checkpoint=None) -> Policy:
+    """Train a Gaussian policy with REINFORCE (see the module docstring) for ``iterations``
+    updates of ``n_cars`` x ``horizon`` steps. Returns the Policy ("gaussian" head; it drives
+    the mean); its record: per iteration the loss, the mean distance and the mean sigma."""
+    check_positive(iterations=iterations, n_cars=n_cars, horizon=horizon, lr=lr)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    observer = Observer(observation or {"mode": "state"})
+    net = make_net(observer, 2, hidden)
+    with torch.no_grad():
+        net_out = [m for m in net.modules() if isinstance(m, torch.nn.Linear)][-1]
+        net_out.bias[1] = -1.0  # start with sigma = exp(-1), about 0.37
+    optimiser = torch.optim.Adam(net.parameters(), lr=lr)
+    sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=horizon)
+    record = {"step": [], "loss": [], "distance": [], "sigma": [], "seconds": 0.0}
+    clock = Stopwatch()
+    with torch_threads(1):
+        for it in tqdm(range(iterations), desc="REINFORCE", disable=not progress):
+            sim.reset(seed=rng)  # 1. drive, sampling from the policy
+            obs, zs, rewards, mask = [], [], [], []
+            while not sim.done.all():
+                o = observer.observe(sim)
+                with torch.no_grad():
+                    out = net(torch.as_tensor(o))
+                mean, log_std = out[:, 0], out[:, 1].clamp(*LOG_STD_RANGE)
+                z = mean + log_std.exp() * torch.randn(len(o))
+                mask.append(torch.as_tensor(~sim.done))
+                reward, _, _ = sim.step(torch.tanh(z).numpy())
+                obs.append(o)
+                zs.append(z)
+                rewards.append(torch.as_tensor(reward, dtype=torch.float32))
+            rewards, mask = torch.stack(rewards), torch.stack(mask)
+            returns = rewards_to_go(rewards * mask, gamma)  # 2. reward-to-go
+            out = net(torch.as_tensor(np.stack(obs)).flatten(0, 1)).view(len(obs), n_cars, 2)
+            log_prob = gaussian_log_prob(torch.stack(zs), out[..., 0],
+                                         out[..., 1].clamp(*LOG_STD_RANGE))
+            loss = reinforce_loss(log_prob, returns, mask)  # 3. baseline, 4. loss
+            optimiser.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
+            optimiser.step()
+            record["step"].append(it + 1)
+            record["loss"].append(loss.item())
+            record["distance"].append(float(sim.distance.mean()))
+            record["sigma"].append(float(out[..., 1].detach().clamp(*LOG_STD_RANGE).exp()[mask].mean()))
+    record["seconds"] = clock()
+    policy = Policy(net, "gaussian", observer.spec, record=record)
+    if checkpoint is not None:
+        policy.save(checkpoint)
+    return policy
