@@ -28,5 +28,6 @@ $(STAMP): pyproject.toml Makefile
 course: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=. $$([ "$$(id -u)" = 0 ] && echo --allow-root)
 
+# Two workers, one per core; a file's tests (a notebook's cells) stay on one worker.
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile

@@ -19,6 +19,7 @@ dependencies:
   - gymnasium
   - tqdm
   - pytest
+  - pytest-xdist
   - ruff
   - pip
   - pip:

@@ -486,9 +486,18 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
         draw_road(states[0], overlay=overlay, ax=ax)
         return fig
 
+    import base64
     import io
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    class _Player(widgets.VBox):
+        # Where no widget frontend runs (nbconvert, nbval, GitHub) the current picture stands
+        # in for the widget, as in coursekit.widgets.
+        def _repr_mimebundle_(self, **kwargs):
+            bundle = super()._repr_mimebundle_(**kwargs)
+            bundle["image/png"] = base64.b64encode(image.value).decode("ascii")
+            return bundle
 
     fig, ax = _figure()
     canvas = FigureCanvasAgg(fig)
@@ -516,6 +525,6 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
 
     slider.observe(refresh, names="value")
     choose.observe(refresh, names="value")
-    box = widgets.VBox([widgets.HBox([play, slider]), choose, image])
+    box = _Player([widgets.HBox([play, slider]), choose, image])
     box.states = states  # for inspection
     return box
