@@ -22,6 +22,9 @@ What it measures
   49 s (5x).
 * Exact check: the 500 run scores of the three fixture policies (0, 2, 3; three chains
   advancing together) against the original's, and the fast-mode scores against the original's.
+  Exact mode runs a few chains on the plain-Python engine (``exact.py``); ``--numpy-chains``
+  runs the check on numpy's ``Simulation`` instead (one road per chain, what ``evaluate_many``
+  uses for many policies), so that both engines can be checked on all 1500 runs.
 
 ``main(argv)`` returns 0 when every exact check passed, 1 otherwise (speed targets are
 reported, not enforced: they depend on the machine and its load).
@@ -87,7 +90,8 @@ def speeds(quick: bool) -> dict:
     for what, policy, mode in (("fast, constant 0", 0, "fast"),
                                ("fast, default network", net, "fast"),
                                ("exact, constant 0", 0, "exact")):
-        res, cpu, wall = timed(lambda: evaluate(policy, runs=runs, frames=frames, mode=mode))
+        res, cpu, wall = timed(lambda p=policy, m=mode: evaluate(p, runs=runs, frames=frames,
+                                                                 mode=m))
         out[what] = (res.score, res.mean, cpu, wall)
     return out
 
@@ -110,6 +114,8 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes, a smoke test")
     parser.add_argument("--baseline", metavar="DIR",
                         help="also time the coursekit package in DIR (before/after)")
+    parser.add_argument("--numpy-chains", action="store_true",
+                        help="run the exact check on numpy's Simulation (the many-policy engine)")
     parser.add_argument("--speeds-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     quick = args.quick
@@ -142,7 +148,8 @@ def main(argv=None) -> int:
     for what, target in (("fast, constant 0", FAST_TARGET), ("fast, default network", FAST_TARGET),
                          ("exact, constant 0", EXACT_TARGET)):
         score, mean, cpu, wall = now[what]
-        line = f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.1f} {wall:>7.1f} {'< %.1f' % target:>8}"
+        line = (f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.1f} {wall:>7.1f} "
+                f"{f'< {target:.1f}':>8}")
         if before:
             old_score, _, old_cpu, _ = before[what]
             line += f" {old_cpu:>7.1f} {old_cpu / cpu:>8.2f}x"
@@ -151,7 +158,11 @@ def main(argv=None) -> int:
                 ok = False
         print(line)
 
-    print("\nExact check against the original (three chains together)")
+    engine = "numpy Simulation" if args.numpy_chains else "plain-Python engine"
+    print(f"\nExact check against the original (three chains together, {engine})")
+    if args.numpy_chains:
+        import coursekit.deeptraffic.evaluate as evaluate_module
+        evaluate_module._PYTHON_CHAINS = 0
     results, cpu, wall = timed(lambda: evaluate_many(list(POLICIES.values()), runs=runs,
                                                      frames=frames, mode="exact"))
     fast = evaluate_many(list(POLICIES.values()), runs=runs, frames=frames, mode="fast")

@@ -107,13 +107,15 @@ def _deeptraffic_evaluate(args) -> int:
         policy = _deeptraffic_policy(args.policy)
         config = _deeptraffic_config(args, policy)
         result = evaluate(policy, runs=args.runs, frames=args.frames, mode=args.mode,
-                          config=config, seed=args.seed, progress=args.progress)
+                          config=config, protocol=args.protocol, seed=args.seed,
+                          progress=args.progress)
     except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"score {result.score:.2f} mph  (mean {result.mean:.2f}, run-to-run std "
           f"{result.std:.2f}, score noise +-{result.score_noise:.2f}; {result.runs} runs x "
-          f"{result.frames} frames, {result.mode} mode, {result.seconds:.1f} s)")
+          f"{result.frames} frames, {result.mode} mode, protocol {result.protocol}, "
+          f"{result.seconds:.1f} s)")
     return 0
 
 
@@ -190,8 +192,12 @@ def _add_deeptraffic(sub) -> None:
 
     ev = dsub.add_parser("evaluate", help="score a policy as the course website did")
     ev.add_argument("policy", help=policy_help)
-    ev.add_argument("--runs", type=int, default=500, help="runs (default 500)")
-    ev.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
+    ev.add_argument("--protocol", choices=["2018", "2017"], default="2018",
+                    help="2018: 500 runs x 2000 frames, the original's score (default); 2017: "
+                         "the course's older 10 runs x 54000 frames (30 min), median")
+    ev.add_argument("--runs", type=int, default=None, help="runs (default: the protocol's)")
+    ev.add_argument("--frames", type=int, default=None,
+                    help="frames per run (default: the protocol's)")
     ev.add_argument("--mode", choices=["fast", "exact"], default="fast",
                     help="fast: independent roads at once (default); exact: the original's "
                          "chained runs, run for run")

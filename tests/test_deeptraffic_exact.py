@@ -5,17 +5,28 @@ scores of the original game for the constant policies 0 (no action), 2 (decelera
 a lane change left), evaluated with doEvalRun(500, 2000, true) on a freshly loaded game. The
 runs form a chain, so run k is only right if runs 1..k-1 were. The tests check the first
 PREFIX_RUNS runs of each fixture exactly (the three chains advance together, one road each);
-benchmarks/bench_deeptraffic.py checks all 500.
+benchmarks/bench_deeptraffic.py checks all 500. Exact mode runs on the plain-Python engine
+(exact.py) for a few policies and on numpy's Simulation for many; the last tests check that the
+two engines agree bit for bit.
 """
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from coursekit.deeptraffic import evaluate, evaluate_many, rng, score_of_runs
-from coursekit.deeptraffic.evaluate import loaded_game_v_state
+from coursekit.deeptraffic import (
+    DeepTrafficConfig,
+    evaluate,
+    evaluate_many,
+    exact,
+    rng,
+    score_of_runs,
+)
+from coursekit.deeptraffic.evaluate import _PYTHON_CHAINS, loaded_game_v_state
+from coursekit.deeptraffic.exact import ExactRoad
 from coursekit.deeptraffic.sim import Simulation
 
 FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
@@ -135,3 +146,63 @@ def test_white_car_speeds_come_from_the_constructor_draws():
     sim.reset([1, 2], draws)
     assert np.array_equal(sim.a[:, 1:], 1 + 0.7 * (0.5 * draws[:, 3::2]))
     assert (sim.a[:, 1:] >= 1).all() and (sim.a[:, 1:] < 1.35).all()
+
+
+# -- The plain-Python engine of exact mode (exact.py) against numpy's Simulation ------------------
+
+def _input_policy(inputs):
+    """A deterministic policy that depends on every input value (so inputs must agree too)."""
+    h = (inputs * np.arange(1, inputs.shape[1] + 1)).sum(axis=1) * 1000
+    return (np.floor(h) % 5).astype(int)
+
+
+@pytest.mark.parametrize("config", [
+    DeepTrafficConfig(),
+    DeepTrafficConfig(other_agents=3, lanes_side=2, patches_ahead=5, patches_behind=4),
+    DeepTrafficConfig(lanes_side=0, patches_ahead=1),
+], ids=["default", "other-agents", "narrow"])
+def test_python_engine_equals_simulation_frame_by_frame(config):
+    for seed in (1, 2):
+        draws = np.random.default_rng(seed).random(40)
+        sim = Simulation(1, config)
+        sim.reset([seed], draws[None])
+        road = ExactRoad(config)
+        road.reset(seed, draws)
+        with np.errstate(all="ignore"):
+            for frame in range(1500):
+                sim.frame(_input_policy)
+                road.frame(_input_policy)
+                for name in ("x", "y", "a", "c", "lane", "speed"):
+                    ours, numpy_sim = np.array(getattr(road, name)), getattr(sim, name)[0]
+                    assert np.array_equal(ours, numpy_sim), (seed, frame, name)
+                assert road.v == sim.v[0] and road.score_sum == sim.score_sum[0], (seed, frame)
+        assert road.run_score() == sim.run_scores()[0]
+
+
+def test_exact_mode_gives_the_same_chains_on_either_engine():
+    # More than _PYTHON_CHAINS policies run on numpy's Simulation (one road each); one policy
+    # alone on the plain-Python engine. The chains are the same.
+    policies = [0, 1, 2, 3, 4]
+    assert len(policies) > _PYTHON_CHAINS
+    together = evaluate_many(policies, runs=3, frames=500, mode="exact")
+    for policy, result in zip(policies, together):
+        alone = evaluate(policy, runs=3, frames=500, mode="exact")
+        assert list(alone.per_run_scores) == list(result.per_run_scores), policy
+
+
+def test_python_engine_divides_by_zero_as_ieee_arithmetic():
+    assert exact._divide(1.0, 0.0) == math.inf and exact._divide(-1.0, 0.0) == -math.inf
+    assert exact._divide(1.0, -0.0) == -math.inf and math.isnan(exact._divide(0.0, 0.0))
+    # A NaN from 0/0 spreads through the minimum, as in the original's Math.min.
+    assert math.isnan(exact._safety_factor((0.0, 100.0, 1.0, 100.0), 0.0))
+    assert exact._safety_factor((100.0, 1.0, float("nan"), 100.0), 0.0) == 0.5
+
+
+def test_big_blocks_of_draws_are_exact():
+    # rng.next_states folds the remainder for big arrays; it must equal plain modular powers.
+    states = np.random.default_rng(0).integers(1, rng.MODULUS, 200)
+    got = rng.next_states(states, 30)
+    assert got.size >= 1024  # (the folding branch)
+    expected = [[int(s) * pow(rng.MULTIPLIER, k, rng.MODULUS) % rng.MODULUS
+                 for k in range(1, 31)] for s in states]
+    assert got.tolist() == expected

@@ -14,7 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coursekit.cli import main
 from coursekit.deeptraffic import evaluate, evaluate_many
+from coursekit.deeptraffic.evaluate import PROTOCOLS
 
 FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
 POLICIES = {"a0_other0.json": 0, "a2_other0.json": 2, "a3_other0.json": 3}
@@ -44,3 +46,25 @@ def test_fast_mode_is_reproducible_and_its_seed_matters():
     c = evaluate(3, runs=20, frames=300, mode="fast", seed=6)
     assert np.array_equal(a.per_run_scores, b.per_run_scores)  # batching does not matter
     assert not np.array_equal(a.per_run_scores, c.per_run_scores)
+
+
+def test_the_2017_protocol_is_10_long_runs_scored_by_their_median():
+    # The course's older protocol (reference deeptraffic.md, "Scores"): 10 runs of about
+    # 30 simulated minutes, score = median of the run scores.
+    assert PROTOCOLS["2017"] == (10, 30 * 60 * 30) and PROTOCOLS["2018"] == (500, 2000)
+    short = evaluate(0, frames=600, mode="fast", protocol="2017")  # 10 runs, shorter
+    assert short.runs == 10 and short.frames == 600 and short.protocol == "2017"
+    assert short.score == np.median(short.per_run_scores)
+    exact = evaluate(0, runs=4, frames=300, mode="exact", protocol="2017")
+    assert exact.score == np.median(exact.per_run_scores)
+    # The runs are the 2018 evaluation's runs; only the score rule differs.
+    same_runs = evaluate(0, runs=4, frames=300, mode="exact")
+    assert list(same_runs.per_run_scores) == list(exact.per_run_scores)
+    with pytest.raises(ValueError, match="protocol"):
+        evaluate(0, runs=1, frames=2, protocol="2016")
+
+
+def test_cli_evaluates_with_the_2017_protocol(capsys):
+    assert main(["deeptraffic", "evaluate", "0", "--protocol", "2017", "--frames", "90"]) == 0
+    out = capsys.readouterr().out
+    assert "10 runs x 90 frames" in out and "protocol 2017" in out

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from coursekit.deeptraffic import DeepTrafficConfig, Simulation, evaluate, from_convnetjs
+from coursekit.deeptraffic.config import PATCHES
 from coursekit.deeptraffic.decisions import DecisionSim
 from coursekit.deeptraffic.sim import EMPTY
 
@@ -270,3 +271,36 @@ def test_convnetjs_network_gives_the_originals_outputs():
     assert list(net(inputs)) == [int(np.argmax(_convnetjs_forward(raw, r))) for r in inputs]
     with pytest.raises(ValueError, match="30 inputs"):
         evaluate(path, runs=1, frames=2, patches_ahead=5)
+
+
+@pytest.mark.parametrize("n_roads", [3, 30])  # below and above sim._FEW_ROADS
+def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
+    # _stamp_fast (one division per car, top cells and a running maximum) must build the same
+    # map as _stamp_general (the original's 7 x 2 samples per car), frame after frame.
+    fast, general = fresh(n_roads, seed=3), fresh(n_roads, seed=3)
+    general._general_stamps = True
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    with np.errstate(all="ignore"):
+        for _ in range(800):
+            fast.frame(lambda x: rng_a.integers(0, 5, len(x)))
+            general.frame(lambda x: rng_b.integers(0, 5, len(x)))
+            assert np.array_equal(fast._occ, general._occ)
+            assert np.array_equal(fast.y, general.y) and np.array_equal(fast.c, general.c)
+
+
+def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas():
+    # With y/10 a whole number the shifted samples may floor either way: _stamp falls back to
+    # the sample-by-sample stamps (and the safety cells are read by the original's formulas).
+    sim = fresh()
+    clear_road(sim)
+    sim.frame(NO_ACTION)
+    sim.x[0, 4] = sim.tx[0, 4] = 44.0
+    sim.lane[0, 4], sim.y[0, 4] = 2, 300.0  # rows 30..33 exactly
+    calls = []
+    fast_stamp = sim._stamp_fast
+    sim._stamp_fast = lambda floors: calls.append("fast") or fast_stamp(floors)
+    cells = sim._stamp()
+    assert calls == [] and cells.shape == (4, 1, 20)
+    pr, pc = sim._pr, sim._pc
+    column = sim._occ[0, pr:pr + PATCHES, pc + 2]
+    assert list(np.flatnonzero(column == 4)) == [30, 31, 32, 33]

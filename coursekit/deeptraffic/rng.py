@@ -11,7 +11,9 @@ bit-for-bit those of the game.
 
 The simulation keeps one state per road in an int64 array and draws from all roads at once:
 ``state * 16807**k mod m`` is the k-th next state, so a block of k draws per road is a single
-vectorised product with the precomputed powers ``POWERS``.
+vectorised product with the precomputed powers ``POWERS``. The remainder is taken by folding
+(``_mod``), which numpy does about twice as fast as its integer ``%``; ``step`` and ``uniform``
+are the same arithmetic on Python integers, for the few draws that are taken one at a time.
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ __all__ = [
     "advance",
     "next_states",
     "seed_state",
+    "step",
     "to_uniform",
+    "uniform",
 ]
 
 MODULUS = 2_147_483_647  # 2**31 - 1, a prime
@@ -60,9 +64,42 @@ def to_uniform(states):
     return (np.asarray(states, dtype=np.float64) - 1.0) / (MODULUS - 1)
 
 
-def next_states(states: np.ndarray, k: int) -> np.ndarray:
-    """The next ``k`` states of every generator in ``states`` (shape (n,)): shape (n, k)."""
-    return states[:, None] * POWERS[1:k + 1] % MODULUS
+def step(state: int) -> int:
+    """The state after one draw, for a Python integer state."""
+    return state * MULTIPLIER % MODULUS
+
+
+def uniform(state: int) -> float:
+    """The uniform draw of a Python integer state. Python's int / int is the correctly rounded
+    quotient, the same double as the original's (and ``to_uniform``'s) float division."""
+    return (state - 1) / (MODULUS - 1)
+
+
+def _mod(x: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
+    """``x mod (2**31 - 1)`` in place, for int64 ``x`` with 0 < x < 2**62 and x not a multiple
+    of the modulus (true for a product of a state and a power of the multiplier).
+
+    Since 2**31 = 1 (mod 2**31 - 1), x = hi*2**31 + lo leaves the remainder hi + lo. The first
+    fold gives a number below 2**32 - 1, the second one below 2**31, which is the remainder
+    (it cannot be 2**31 - 1 itself: that would mean x = 0 mod m).
+    """
+    hi = np.empty_like(x) if scratch is None else scratch
+    for _ in range(2):
+        np.right_shift(x, 31, out=hi)
+        x &= MODULUS
+        x += hi
+    return x
+
+
+def next_states(states: np.ndarray, k: int, out: np.ndarray | None = None,
+                scratch: np.ndarray | None = None) -> np.ndarray:
+    """The next ``k`` states of every generator in ``states`` (shape (n,)): shape (n, k).
+
+    ``out`` and ``scratch`` (int64, shape (n, k)) avoid allocating in a hot loop."""
+    product = np.multiply(states[:, None], POWERS[1:k + 1], out=out)
+    if product.size < 1024:  # small: one call of % costs less than the six of _mod
+        return np.remainder(product, MODULUS, out=product)
+    return _mod(product, scratch)
 
 
 def advance(states: np.ndarray, counts) -> np.ndarray:
@@ -86,8 +123,8 @@ class ParkMiller:
 
     def random(self) -> float:
         """The next uniform draw in [0, 1)."""
-        self.state = self.state * MULTIPLIER % MODULUS
-        return (self.state - 1) / (MODULUS - 1)
+        self.state = step(self.state)
+        return uniform(self.state)
 
     def uniforms(self, n: int) -> np.ndarray:
         """The next ``n`` uniform draws, as a float64 array."""

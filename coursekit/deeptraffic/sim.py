@@ -4,8 +4,11 @@ This is a port of the MIT 6.S094 DeepTraffic game (2018 "v2.0" site code). It fo
 original's order of operations exactly, so that with the same random streams it produces the
 same positions, bit for bit, and the same per-run scores. ``Simulation`` advances ``n_roads``
 independent roads together: every array has a leading road axis, and one call of ``frame``
-advances all of them (the only Python loops are over the at most 20 cars or a handful of map
-rows, never over roads).
+advances all of them (the only Python loops are over the at most 20 cars, a handful of map
+rows, or the few cars that re-spawn in a frame, never over all roads).
+
+(``evaluate``'s exact mode, one road at a time, uses the plain-Python twin of this class in
+``exact.py``: on a single road numpy's per-call overhead costs more than the arithmetic.)
 
 How one frame goes (the original's order; ``_head`` does 1-7, ``_tail`` 9-10)
 --------------------------------------------------------------------------------
@@ -32,6 +35,24 @@ makes the three readers right without bounds checks: the safety system brakes on
 ``< 100`` (NaN is not), a lane change needs every cell ``>= 100`` (NaN is not, so off-road
 blocks, as the original's default 0 does), and the learning input maps NaN to 0.
 
+Where cars overlap, the later car's stamp wins (the original stamps in car order), so a cell
+holds the *largest* index of the cars covering it. The codes are ordered for that:
+``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN`` < ``OFF_MAP``.
+
+Stamping fast (``_stamp_fast``)
+-------------------------------
+A car's 7 stamp samples ``y + 0, 5, ..., 30`` are half a row apart, so the car covers the rows
+``floor(y/10)`` to ``floor((y + 30)/10)``: 4 rows, unless y/10 is within rounding error of a
+whole number (then the floors of the shifted samples may round either way, and the car may
+cover 3 or 5). When no car on any road is that close (``_ROW_MARGIN``), every car covers
+exactly the 4 rows from its top row r0, and the 4 safety rows are exactly r0 - 1, ..., r0 - 4:
+one division gives all of a car's rows. Then each car writes its code only into its top cell
+(in one or, while changing lanes, two columns), and the map is the maximum of that "top cells"
+map over each cell and the 3 cells above it: two whole-array ``maximum`` calls instead of
+writing 8-10 cells per car. Otherwise (almost never: the first frame of a hand-made road at
+whole-patch positions, say) ``_stamp_general`` does every sample by the original's formulas.
+``tests/test_deeptraffic_sim.py`` checks that both give the same maps and trajectories.
+
 Quirks of the original kept here because they change scores (see ``reset`` and ``frame``):
 the spawn-list removal that deletes the last entry when an entry is missing, spawn rows
 ``floor(patch/70*700)`` (one pixel high for 7 patches), ``v`` seeded with the run counter, the
@@ -42,6 +63,7 @@ decision frames, and repeated ``a += 0.02`` in float64 (which can end slightly a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -58,8 +80,10 @@ from coursekit.deeptraffic.config import (
 
 __all__ = ["EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation", "check_actions"]
 
-# Codes stored in the occupancy map (0..19 are car indices).
-EMPTY, OFF_MAP, EGO_AGAIN = 20, 21, 22
+# Codes stored in the occupancy map (0..19 are car indices), ordered so that a later car's
+# stamp is the larger code (see "The map" above). ``_table`` keeps code k's value in slot k + 1.
+EMPTY, EGO_AGAIN, OFF_MAP = -1, 20, 21
+_SLOTS = OFF_MAP + 2  # table slots per road: EMPTY, the 20 cars, EGO_AGAIN, OFF_MAP
 
 EGO_Y = 525.0  # the ego's starting top edge; the scroll keeps it near there
 EGO_X = 64.0  # 20*3 + 4: lane 3
@@ -73,27 +97,25 @@ SAMPLE_DX = np.array([0.0, 10.0])
 SAMPLE_DY = np.array([0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0])
 SAFETY_DY = np.array([10.0, 20.0, 30.0, 40.0])  # the safety system looks 1..4 patches ahead
 SAFETY_CAP = np.array([0.0, 0.5, 1.0, 1.5])  # 0.5*(d-1): stop with a car 1 patch ahead
-# The sample coordinates of a frame, computed together in one array (car, sample, road):
-# 6 rows floor((y + dy) / 10), for the first and last stamp rows (dy = 0, 30) and the 4 safety
-# rows (dy = -10, ..., -40), then 3 columns floor((x + dx) / 20), for the 2 stamp columns
-# (dx = 0, 10) and the safety column (dx = 7.5).
-#
-# Why only the first and last of the 7 stamp rows: the 7 samples y + 0, 5, ..., 30 are 0.5 row
-# apart, so their floored rows r0 <= ... <= r6 never skip a row: the car covers exactly the
-# rows r0..r6, 3 to 5 of them (usually 4). Rows r0, r0 + 1, r0 + 2, r6 - 1, r6 are always
-# among them and together are all of them, so stamping those 5 rows (a row twice does no harm,
-# it is the same car) marks exactly the cells the original's 7 samples mark, with 2 row floors
-# instead of 7.
-_N_ROW_SAMPLES, _N_COL_SAMPLES = 6, 3
-_ROW_OFFSET_T = np.array([0.0, 30.0, *-SAFETY_DY])[None, :, None]
-_COL_OFFSET_T = np.array([*SAMPLE_DX, 7.5])[None, :, None]
-_DIVISOR_T = np.array([10.0] * _N_ROW_SAMPLES + [20.0] * _N_COL_SAMPLES)[None, :, None]
-_SAFETY_CAP_T = SAFETY_CAP[None, :, None]  # for arrays laid out (car, d, road)
+_SAFETY_CAP_T = SAFETY_CAP[:, None]  # for arrays laid out (d, car)
+# _stamp's samples, laid out (sample, road, car): y/10, then (x + 0, 10, 7.5)/20.
+_COL_DX_T = np.array([*SAMPLE_DX, 7.5])[:, None, None]
+_DIVISOR_T = np.array([10.0, 20.0, 20.0, 20.0])[:, None, None]
+# The fast stamping needs every car's y/10 at least this far from a whole number. Rounding
+# moves y + dy (|y + dy| < 810) by at most 1e-13 and the division by 10 adds 1e-14, so a
+# margin of 1e-9 leaves every shifted sample's floor equal to floor(y/10) + dy/10.
+_ROW_MARGIN = 1e-9
+# Below this many roads each numpy call costs more than its arithmetic, so some steps take
+# the way with fewer calls: _stamp_fast writes all 8 cells of each car, and the safety system
+# evaluates its formula for every car. From it on they take the way with less arithmetic.
+_FEW_ROADS = 16
 # Below this Park-Miller state a draw U = (state - 1)/(2**31 - 2) is < 0.985 < 0.99, so it
 # cannot trigger a random lane change (see _random_lane_changes).
 _LANE_CHANGE_STATE = int(0.985 * (rng.MODULUS - 1))
 SPAWN_BLOCK = np.arange(-4, 12)  # patches around a placed car where no other car may start
 EGO_BLOCK_PATCH = int(np.floor(EGO_Y / 10 + 4))  # 56
+_NAN_POSITION = ("a car's position became NaN: its gas reached exactly 0 behind a stopped car, "
+                 "and the safety factor 0/0 is NaN (the original game breaks down there too)")
 
 
 def check_actions(actions, n: int, what: str = "policy") -> np.ndarray:
@@ -147,44 +169,58 @@ class Simulation:
         self.n_red = config.n_agents  # the ego and the other agents
         self.red = np.arange(N_CARS) < self.n_red
         self.white_cars = np.arange(self.n_red, N_CARS)
-        self._powers_white = rng.POWERS[1:len(self.white_cars) + 1]
         self._roads = np.arange(R)
+        self._general_stamps = False  # True: always stamp by the original's formulas (tests)
 
         # Map with padding: PC columns and PR rows of OFF_MAP on each side, so that every read
-        # and stamp lands inside the array (cars live in y in [-68, 768]: rows -7..79; checks
-        # look up to 14 rows beyond a car, the learning input patches_ahead/behind).
+        # and stamp lands inside the array (cars live in y in [-68, 768]: rows -7..79; the
+        # lane-change checks read rows -13..88, the learning input patches_ahead/behind).
         L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
         self._pc = max(1, L)
-        self._pr = max(16, A + 10, B + 12)
-        H, W = PATCHES + 2 * self._pr, LANES + 2 * self._pc
+        self._pr = pr = max(20, A + 10, B + 12)
+        H, W = PATCHES + 2 * pr, LANES + 2 * self._pc
         self._W = W
+        road_cols = slice(self._pc, self._pc + LANES)
         self._template = np.full((H, W), OFF_MAP, dtype=np.int8)
-        self._template[self._pr:self._pr + PATCHES, self._pc:self._pc + LANES] = EMPTY
-        self._occ = np.empty((R, H, W), dtype=np.int8)
+        self._template[pr:pr + PATCHES, road_cols] = EMPTY
+        # The top-cells map of _stamp_fast starts EMPTY also in the 3 rows above the road: a car
+        # whose top is there still covers the road's first rows.
+        self._top_template = np.full((H, W), OFF_MAP, dtype=np.int8)
+        self._top_template[pr - 3:pr + PATCHES, road_cols] = EMPTY
+        self._occ = np.full((R, H, W), OFF_MAP, dtype=np.int8)
         self._occ_flat = self._occ.reshape(-1)
+        self._tops = np.full((R, H, W), OFF_MAP, dtype=np.int8)  # _stamp_fast's work map
         # Flat index of cell (col 0, row 0) of each road, as float64 so that index arithmetic
         # on floored float coordinates needs one conversion at the end.
-        self._base = (self._roads * H * W + self._pr * W + self._pc).astype(np.float64)
-        # Values of the map codes: speeds at stamp time, then EMPTY, OFF_MAP, EGO_AGAIN.
-        self._table = np.zeros((R, EGO_AGAIN + 1))
-        self._table[:, EMPTY] = 100.0
-        self._table[:, OFF_MAP] = np.nan
+        self._base = (self._roads * H * W + pr * W + self._pc).astype(np.float64)
+        self._base_col = self._base[:, None]
+        # Values of the map codes (slot = code + 1): EMPTY 100, the cars' speeds at stamp time,
+        # EGO_AGAIN the ego's speed at its second stamp, OFF_MAP NaN.
+        self._table = np.zeros((R, _SLOTS))
+        self._table[:, EMPTY + 1] = 100.0
+        self._table[:, OFF_MAP + 1] = np.nan
         self._table_flat = self._table.reshape(-1)
-        self._table_base = (self._roads * (EGO_AGAIN + 1))
-        self._stamp_codes = np.broadcast_to(
-            np.arange(N_CARS, dtype=np.int8)[:, None, None, None], (N_CARS, 5, 2, R)).copy()
-        self._stamp_index = np.empty((N_CARS, 5, 2, R), dtype=np.intp)
-        self._stamp_rows = np.empty((N_CARS, 5, R), dtype=np.intp)
-        # Row r (scaled by W) to the stamp rows r0 + 0, 1, 2 and r6 - 1, r6.
-        self._first_rows_t = np.array([0, 1, 2])[None, :, None] * W
-        self._last_rows_t = np.array([-1, 0])[None, :, None] * W
-        self._samples = np.empty((N_CARS, _N_ROW_SAMPLES + _N_COL_SAMPLES, R))
-        # After flooring: rows times W, columns plus the road's base index (one multiply-add).
-        self._scale_t = np.array([W] * _N_ROW_SAMPLES + [1] * _N_COL_SAMPLES,
-                                 dtype=np.float64)[None, :, None]
-        self._shift = np.zeros((1, _N_ROW_SAMPLES + _N_COL_SAMPLES, R))
-        self._shift[:, _N_ROW_SAMPLES:] = self._base
-        self._safety_index = np.empty((N_CARS, 4, R), dtype=np.intp)
+        self._table_base = self._roads * _SLOTS + 1
+        self._car_table_base = np.repeat(self._table_base, N_CARS)  # per flat (road, car)
+        # Scratch arrays, reused every frame (allocating them costs as much as filling them).
+        self._scratch = [np.empty((R, N_CARS)) for _ in range(2)]
+        self._snap = np.empty((R, N_CARS), dtype=bool)
+        self._samples = np.empty((4, R, N_CARS))
+        self._floors = np.empty((4, R, N_CARS))
+        self._top_pairs = np.empty((R, N_CARS, 2), dtype=np.intp)  # (road, car, column)
+        self._top_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None],
+                                          (R, N_CARS, 2)).copy()
+        self._stamp_rows_t = W * np.arange(4.0)  # the 4 rows from the top (few roads)
+        self._stamp_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None, None],
+                                            (R, N_CARS, 2, 4)).copy()
+        self._safety_cell = np.empty((R, N_CARS), dtype=np.intp)
+        self._safety_index = np.empty((4, R, N_CARS), dtype=np.intp)  # (d, road, car)
+        self._safety_rows_t = SAFETY_DY[:, None, None]
+        self._rows_below_t = (W * np.arange(3, -1, -1, dtype=np.intp))[:, None, None]
+        nw = len(self.white_cars)
+        self._powers_white = rng.POWERS[1:nw + 1]
+        self._draws = np.empty((R, nw), dtype=np.int64)
+        self._draws_tmp = np.empty((R, nw), dtype=np.int64)
         # Learning-input offsets: row offsets h = -A..B-1, lane offsets g = -L..L.
         self._in_rows = np.arange(-A, B, dtype=np.float64)
         self._in_cols = np.arange(-L, L + 1, dtype=np.float64)
@@ -274,6 +310,9 @@ class Simulation:
 
     # ------------------------------------------------------------------------------------------
     # One frame
+
+    # ------------------------------------------------------------------------------------------
+    # One frame
     # ------------------------------------------------------------------------------------------
     def frame(self, policy: Callable[[np.ndarray], np.ndarray]) -> None:
         """Advance every road by one frame; ``policy(inputs) -> actions`` on decision frames.
@@ -294,70 +333,35 @@ class Simulation:
         act on the ego's decision frames)."""
         if not self._ready:
             raise RuntimeError("call reset() before the first frame")
-        x, y = self.x, self.y
-        # 2. Move: y -= c*a - E. ``speed`` is c*a as it stands (kept from the previous frame).
+        y = self.y
+        # 2. Move: y -= c*a - E. ``speed`` is c*a as it stands (kept from the previous frame),
+        # and it is also the value each car's stamp holds this frame.
         speed = self.speed
-        self._table[:, :N_CARS] = speed  # the value each car's stamp holds this frame
+        self._table[:, 1:N_CARS + 1] = speed
         if self.track_passed:
             behind_before = y[:, 1:] >= EGO_Y
-        y -= speed - self.E
+        step = self._scratch[0]
+        np.subtract(speed, self.E, out=step)
+        y -= step
         if self.track_passed:
             behind_now = y[:, 1:] >= EGO_Y
             self.passed += ((~behind_before & behind_now).sum(1)
                             - (behind_before & ~behind_now).sum(1))
         if self._changing:  # someone is between lanes: slide 20/30 px toward the target
-            d = self.tx - x
-            snap = np.abs(d) < LATERAL_STEP
-            x += np.copysign(LATERAL_STEP, d)
-            np.copyto(x, self.tx, where=snap)
-            self._changing = np.count_nonzero(snap) < snap.size
+            self._slide()
         # y + 68 < 0 or y - 68 > 700 (the same as these comparisons in float64); written so
         # that a NaN also lands in _respawn, which explains it.
         if not (y.min() >= -68.0 and y.max() <= 768.0):
             self._respawn()
-        # 1.-2. Clear the map and stamp every car. Floored sample coordinates (see _ROW_OFFSET_T):
-        # rows (y + 0, 30)/10 of the stamps then (y - 10*d)/10 of the safety system, scaled by
-        # the map width W; columns (x + 0, 10)/20 of the stamps then (x + 7.5)/20 of the safety
-        # system, shifted to the road's cells. A flat cell index is a row plus a column.
-        # Arrays here are laid out (car, sample, road): the road axis innermost keeps numpy's
-        # loops long for many roads, and within a road the cars stay in order. Rows and columns
-        # share one array so that each step is one numpy call (what a frame of one road costs
-        # is mostly the number of calls, not their size).
-        nr = _N_ROW_SAMPLES
-        samples = self._samples
-        np.add(y.T[:, None, :], _ROW_OFFSET_T, out=samples[:, :nr])
-        np.add(x.T[:, None, :], _COL_OFFSET_T, out=samples[:, nr:])
-        samples /= _DIVISOR_T
-        np.floor(samples, out=samples)
-        samples *= self._scale_t  # exact: small whole numbers
-        samples += self._shift
-        index = samples.astype(np.intp)
-        rows, cols = index[:, :nr], index[:, nr:]
-        stamp_rows = self._stamp_rows
-        np.add(rows[:, :1], self._first_rows_t, out=stamp_rows[:, :3])
-        np.add(rows[:, 1:2], self._last_rows_t, out=stamp_rows[:, 3:])
-        np.add(stamp_rows[:, :, None, :], cols[:, None, :2, :], out=self._stamp_index)
-        np.copyto(self._occ, self._template)
-        # Later cars overwrite earlier ones, as in the original (numpy assigns in index order).
-        self._occ_flat[self._stamp_index] = self._stamp_codes
-        pr = self._pr  # undo stamps of cars above or below the road (rows -7..-1, 70..79)
-        self._occ[:, pr - 8:pr] = OFF_MAP
-        self._occ[:, pr + PATCHES:pr + PATCHES + 11] = OFF_MAP
+        # 1.-2. Clear the map and stamp every car; keep where the safety system reads.
+        safety_cells = self._stamp()
         # 3. Scroll.
         self.E = 1.5 - (y[:, :1] - EGO_Y)
-        # 4. Safety system: c = min(2, 0.5*(d-1), v/a) over the occupied cells d = 1..4 ahead.
-        np.add(rows[:, 2:], cols[:, 2:], out=self._safety_index)
-        codes = self._occ_flat[self._safety_index]  # (car, d, road)
-        v = self._table_flat[codes + self._table_base]
-        bound = v / self.a.T[:, None, :]
-        np.minimum(bound, _SAFETY_CAP_T, out=bound)
-        bound = np.where(v < 100, bound, 2.0)  # empty (100) and off the road (NaN): no limit
-        # The minimum over d (min is exact, and a NaN from 0/0 spreads as Math.min's does).
-        self.c = np.ascontiguousarray(bound.min(axis=1).T)
-        # 4. Random lane changes of the white cars (each draws from v, in car order).
+        # 4. Safety system, then the white cars' random lane changes (in car order each).
+        self._safety(safety_cells)
         self._random_lane_changes()
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
-        self.speed = self.c * self.a
+        np.multiply(self.c, self.a, out=self.speed)
         phase = self.G % FRAMES_PER_DECISION
         if policy is not None and phase and phase % 3 == 0 and phase // 3 < self.n_red:
             car = phase // 3
@@ -366,6 +370,139 @@ class Simulation:
         # 7. The reward's speed sum (step 6, the ego's second stamp, is done where the map is
         # read afterwards: in ego_decision_inputs).
         self.N += self.speed[:, :self.n_red]
+
+    def _slide(self) -> None:
+        """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer."""
+        x = self.x
+        d, dist = self._scratch[0], self._scratch[1]
+        np.subtract(self.tx, x, out=d)
+        np.less(np.abs(d, out=dist), LATERAL_STEP, out=self._snap)
+        x += np.copysign(LATERAL_STEP, d, out=d)
+        np.copyto(x, self.tx, where=self._snap)
+        self._changing = not self._snap.all()
+
+    def _stamp(self) -> np.ndarray:
+        """Build this frame's map; returns where the safety system reads (see ``_safety``)."""
+        # One array, one numpy call per step (on a few roads the number of calls is what a
+        # frame costs): the top row y/10 and the columns, by the original's formulas, of the
+        # stamps, (x + 0)/20 and (x + 10)/20, and of the safety system, (x + 7.5)/20.
+        samples, floors = self._samples, self._floors
+        np.copyto(samples[0], self.y)
+        np.add(self.x, _COL_DX_T, out=samples[1:])
+        samples /= _DIVISOR_T
+        np.floor(samples, out=floors)
+        frac = np.subtract(samples[0], floors[0], out=samples[0])  # see _ROW_MARGIN
+        rows_exact = frac.min() >= _ROW_MARGIN and frac.max() <= 1 - _ROW_MARGIN
+        if rows_exact and not self._general_stamps:
+            cells = self._stamp_fast(floors)
+        else:
+            cells = self._stamp_general()
+        pr = self._pr  # undo stamps of cars above or below the road (rows -7..-1, 70..79)
+        self._occ[:, pr - 8:pr] = OFF_MAP
+        self._occ[:, pr + PATCHES:pr + PATCHES + 11] = OFF_MAP
+        return cells
+
+    def _stamp_fast(self, floors) -> np.ndarray:
+        """Stamps when every car covers exactly 4 rows from its top row (module docstring).
+
+        ``floors`` holds, per car, the top row and the columns of the two stamps and of the
+        safety system. Each car writes its code into its top cell in both stamp columns (the
+        same cell twice when they are equal); a cell of the map then holds the largest code
+        among the top cells at its own row and the 3 rows above, that is, the last car
+        covering it. Returns, per car, the flat index of the cell in its safety column 4 rows
+        above its top (the safety system reads that row and the 3 below it).
+        """
+        W = self._W
+        row_start = np.multiply(floors[0], W, out=self._scratch[0])  # flat index of column 0
+        row_start += self._base_col
+        cells = floors[1:]  # becomes the flat indices of the top cells in the three columns
+        cells += row_start
+        if self.n_roads < _FEW_ROADS:  # few roads: fewer numpy calls to write all 8 cells
+            stamps = np.add(cells[:2].transpose(1, 2, 0)[..., None], self._stamp_rows_t)
+            np.copyto(self._occ, self._template)
+            # (road, car, column, row): later cars overwrite earlier ones, as in the original.
+            self._occ_flat[stamps.astype(np.intp)] = self._stamp_codes
+            cells[2] -= 4 * W
+            self._safety_cell[...] = cells[2]
+            return self._safety_cell
+        pairs = self._top_pairs  # laid out (road, car, column): car order within each road
+        pairs[:, :, 0] = cells[0]  # (whole numbers: the float -> int conversion is exact)
+        pairs[:, :, 1] = cells[1]
+        tops, two = self._tops, self._occ
+        np.copyto(tops, self._top_template)
+        tops, two = tops.reshape(-1), two.reshape(-1)
+        # When two cars have the same top cell, numpy assigns in index order: the later car's
+        # code stays, as its stamp would in the original.
+        tops[pairs] = self._top_codes
+        # Maximum over each cell and the 3 above it (a row is W flat cells): first of pairs
+        # of rows (into the old map's array), then of pairs of those (back into ``tops``, which
+        # becomes the map). The first 3 rows of the array are padding and stay OFF_MAP.
+        np.maximum(tops[W:], tops[:-W], out=two[W:])
+        np.maximum(two[3 * W:], two[W:-2 * W], out=tops[3 * W:])
+        self._occ, self._tops = self._tops, self._occ
+        self._occ_flat = tops
+        cells[2] -= 4 * W
+        self._safety_cell[...] = cells[2]
+        return self._safety_cell
+
+    def _stamp_general(self) -> np.ndarray:
+        """The stamps and the safety cells sample by sample, by the original's formulas.
+
+        A car stamps the cells at x + (0, 10), y + (0, 5, ..., 30); the safety system reads
+        column (x + 7.5)/20 at rows (y - 10*d)/10 for d = 1..4 (all floored).
+        """
+        x, y, W = self.x, self.y, self._W
+        rows = np.floor((y[:, :, None] + SAMPLE_DY) / 10)  # (road, car, sample)
+        cols = np.floor((x[:, :, None] + SAMPLE_DX) / 20)
+        cells = (rows[:, :, :, None] * W + cols[:, :, None, :]
+                 + self._base[:, None, None, None]).astype(np.intp)
+        np.copyto(self._occ, self._template)
+        codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None, None],
+                                cells.shape)
+        # Later cars overwrite earlier ones, as in the original (numpy assigns in index order).
+        self._occ_flat[cells] = codes
+        safety_rows = np.floor((y[None] - self._safety_rows_t) / 10)  # (d, road, car)
+        safety_col = np.floor((x + 7.5) / 20)
+        self._safety_index[...] = safety_rows * W + safety_col + self._base_col
+        return self._safety_index
+
+    def _safety(self, cells) -> None:
+        """c = min(2, 0.5*(d-1), v/a) over the occupied cells d = 1..4 ahead (v < 100).
+
+        ``cells``: the flat indices of those cells, (d, road, car), or, when they are the 4
+        consecutive rows above each car's top, the index of the farthest one, (road, car).
+
+        The minimum over d spreads a NaN from 0/0 as the original's Math.min does. On many
+        roads most cars see 4 empty cells (c = 2), so the formula is evaluated only for the
+        cars with at least one car code among them; on a few roads, where each numpy call
+        costs more than its arithmetic, for every car at once.
+        """
+        if cells.ndim == 2:  # the cells 4 rows above the tops: d = 1..4 are 4 - d rows below
+            cells = np.add(cells, self._rows_below_t, out=self._safety_index)
+        codes = self._occ_flat.take(cells)  # (d, road, car)
+        if not self.c.flags.c_contiguous:  # (someone replaced it with a view)
+            self.c = np.ascontiguousarray(self.c)
+        if self.n_roads < _FEW_ROADS:
+            v = self._table_flat.take(codes + self._car_table_base.reshape(self.c.shape))
+            bound = v / self.a
+            np.minimum(bound, _SAFETY_CAP_T[:, :, None], out=bound)
+            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
+            np.minimum.reduce(bound, axis=0, out=self.c)
+            return
+        # As unsigned bytes EMPTY (-1) is 255, so "a car is there" is "code < 20".
+        nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
+        busy = np.flatnonzero(nearest < N_CARS)
+        c = self.c.reshape(-1)  # a view, in (road, car) order
+        c.fill(2.0)
+        if busy.size:
+            # (take keeps the (d, car) layout C-ordered, so the minimum over d below is fast;
+            # fancy indexing codes[:, busy] would return it transposed in memory.)
+            codes = codes.reshape(4, -1).take(busy, axis=1)
+            v = self._table_flat.take(codes + self._car_table_base[busy])
+            bound = v / self.a.reshape(-1)[busy]
+            np.minimum(bound, _SAFETY_CAP_T, out=bound)
+            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
+            c[busy] = bound.min(axis=0)
 
     def _tail(self) -> None:
         """Step 10 and the score: ``O += max(0, c_i*a_i) / n_red`` for each red car in order."""
@@ -392,7 +529,7 @@ class Simulation:
         return inputs, reward
 
     def _stamp_ego(self) -> None:
-        self._table[:, EGO_AGAIN] = self.c[:, 0] * self.a[:, 0]
+        self._table[:, EGO_AGAIN + 1] = self.c[:, 0] * self.a[:, 0]
         rows = np.floor((self.y[:, 0, None] + SAMPLE_DY) / 10) * self._W
         cols = np.floor((self.x[:, 0, None] + SAMPLE_DX) / 20) + self._base[:, None]
         flat = (rows[:, :, None] + cols[:, None, :]).astype(np.intp)
@@ -413,61 +550,66 @@ class Simulation:
 
         A car with y + 68 < 0 (far ahead) re-spawns at y = 734, one with y - 68 > 700 (far
         behind) at y = -34. In car order each draws a lane ``floor(7*U)`` and, if white, a gas
-        ``1 + 0.7*(0.5*U)`` from ``v``, as the constructor does.
+        ``1 + 0.7*(0.5*U)`` from ``v``, as the constructor does. Only a few cars a frame leave
+        the map, so the draws are a plain loop over them with Python integers (the same
+        numbers as the int64 arithmetic: see ``rng``).
         """
         y = self.y
         if np.isnan(y).any():
-            raise FloatingPointError(
-                "a car's position became NaN: its gas reached exactly 0 behind a stopped car, "
-                "and the safety factor 0/0 is NaN (the original game breaks down there too)")
+            raise FloatingPointError(_NAN_POSITION)
         ahead, behind = y < -68.0, y > 768.0
-        gone = ahead | behind
-        roads = np.nonzero(gone.any(axis=1))[0]  # only these roads draw
-        n_draws = gone[roads] * np.where(self.red, 1, 2)
-        first = np.cumsum(n_draws, axis=1) - n_draws  # position of each car's first draw
-        uniforms = rng.to_uniform(rng.next_states(self.v[roads], 2 * N_CARS))
-        sub, cars = np.nonzero(gone[roads])
-        lane = np.floor(7 * uniforms[sub, first[sub, cars]]).astype(np.int64)
-        r = roads[sub]
-        self.lane[r, cars] = lane
-        self.tx[r, cars] = 20.0 * lane + 4
-        self.x[r, cars] = self.tx[r, cars]
-        white = ~self.red[cars]
-        gas_u = uniforms[sub[white], first[sub[white], cars[white]] + 1]
-        self.a[r[white], cars[white]] = 1 + 0.7 * (0.5 * gas_u)
-        y[ahead], y[behind] = SPAWN_BOTTOM, SPAWN_TOP
+        gone = np.flatnonzero(ahead | behind)  # road-major, so in car order on each road
+        roads, cars = np.divmod(gone, N_CARS)
+        states = {}  # road -> its v state, as the draws advance it
+        lanes, white, gas = [], [], []
+        for road, car in zip(roads.tolist(), cars.tolist()):
+            state = rng.step(states.get(road) or int(self.v[road]))
+            lanes.append(math.floor(7 * rng.uniform(state)))
+            white.append(car >= self.n_red)
+            if white[-1]:
+                state = rng.step(state)
+                gas.append(1 + 0.7 * (0.5 * rng.uniform(state)))
+            states[road] = state
+        self.lane[roads, cars] = lanes
+        self.tx[roads, cars] = self.x[roads, cars] = 20.0 * np.array(lanes) + 4
+        self.a[roads[white], cars[white]] = gas
+        self.v[list(states)] = list(states.values())
         # (A re-spawned car is entirely off the map, so its stamp this frame writes nothing.)
-        self.v[roads] = rng.advance(self.v[roads], n_draws.sum(axis=1))
+        y[ahead], y[behind] = SPAWN_BOTTOM, SPAWN_TOP
 
     def _random_lane_changes(self) -> None:
         """Each white car draws U from ``v``; if U > 0.99 + 0.004*c it draws U' and tries to
         change lanes, left (-1) if U' > 0.5 else right (+1).
 
         The draws are sequential in car order and a triggered car draws twice, so car j's draw
-        is at position j + (number of triggered cars before j). Usually nobody triggers and the
-        draws are one block; otherwise the positions are found by iterating "positions from
-        triggers, triggers from positions", which reaches the sequential answer (each round
-        fixes at least one more car, from the front) in a round or two.
+        is at position j + (number of triggered cars before j). Most roads trigger nobody in a
+        frame: their draws are one block of one per white car. The few roads where a car
+        triggers are redone with the positions found by iterating "positions from triggers,
+        triggers from positions", which reaches the sequential answer (each round fixes at
+        least one more car, from the front) in a round or two.
         """
         nw = len(self.white_cars)
         if nw == 0:
             return
-        states = self.v[:, None] * self._powers_white % rng.MODULUS
-        v_next = states[:, -1]
-        # Shortcut: a white car's threshold 0.99 + 0.004*c is at least 0.99 (its gas is
-        # positive, so c >= 0 up to a rounding error), so no car triggers while every draw is
-        # at most LANE_CHANGE_STATE (U about 0.985). That is most frames of a road, and then
-        # the thresholds need not be computed at all.
+        states = rng.next_states(self.v, nw, out=self._draws, scratch=self._draws_tmp)
+        v_next = states[:, -1].copy()
+        # Only a draw above _LANE_CHANGE_STATE (U about 0.985) can pass a threshold
+        # 0.99 + 0.004*c >= 0.99 (c >= 0 up to a rounding error: a white car's gas is positive).
+        # On a few roads that is rare: then one maximum says there is nothing to do.
         if states.max() <= _LANE_CHANGE_STATE:
             self.v = v_next
             return
-        threshold = 0.99 + 0.004 * self.c[:, self.n_red:]
-        trig = (states - 1) / (rng.MODULUS - 1) > threshold
-        if not np.count_nonzero(trig):
+        maybe = np.flatnonzero(states > _LANE_CHANGE_STATE)
+        if maybe.size:
+            roads, j = np.divmod(maybe, nw)
+            threshold = 0.99 + 0.004 * self.c[roads, self.n_red + j]
+            maybe = maybe[rng.to_uniform(states.reshape(-1)[maybe]) > threshold]
+        if not maybe.size:
             self.v = v_next
             return
-        roads = np.nonzero(trig.any(axis=1))[0]  # only these roads draw more
-        trig, threshold = trig[roads], threshold[roads]
+        roads = np.unique(maybe // nw)  # only these roads draw more
+        threshold = 0.99 + 0.004 * self.c[roads, self.n_red:]
+        trig = rng.to_uniform(states[roads]) > threshold
         states = rng.next_states(self.v[roads], 2 * nw)  # room for a second draw per car
         uniforms = rng.to_uniform(states)
         row = np.arange(len(roads))[:, None] * (2 * nw)
@@ -498,20 +640,20 @@ class Simulation:
         s = np.asarray(direction, dtype=np.float64)
         if s.shape != roads.shape:  # (broadcast_to costs more than the rest of a small call)
             s = np.broadcast_to(s, roads.shape)
-        x, y, a = self.x[roads, cars], self.y[roads, cars], self.a[roads, cars]
-        lane = self.lane[roads, cars]
+        flat = roads * N_CARS + cars
+        x, y, a, lane = self.x.take(flat), self.y.take(flat), self.a.take(flat), self.lane.take(flat)
         ok = np.abs(x - (20 * lane + 4)) < 0.5
         col = np.floor((x + 7.5) / 20 + s) + self._base[roads]
         # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
-        # loop (a <= 2.02, so 12 values cover every f < 4).
+        # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
+        # padded map, rows -13..88).
         f = np.ones((len(roads), 12))
         f[:, 0] = -3 * a
         np.cumsum(f, axis=1, out=f)
-        rows = np.floor(y[:, None] / 10 + f)
-        # Rows past f >= 4 are unused: keep them inside the map (two ufuncs cost less than clip).
-        np.maximum(rows, -self._pr, out=rows)
-        np.minimum(rows, PATCHES + self._pr - 1, out=rows)
-        free = self._read_cells(roads[:, None], col[:, None] + rows * self._W) >= 100
+        cells = np.floor(y[:, None] / 10 + f)
+        cells *= self._W
+        cells += col[:, None]
+        free = self._read_cells(roads[:, None], cells) >= 100
         ok &= np.all(free | (f >= 4), axis=1)
         roads, cars = roads[ok], cars[ok]
         self.lane[roads, cars] += s[ok].astype(np.int64)
@@ -520,8 +662,8 @@ class Simulation:
             self._changing = True
 
     def _read_cells(self, roads, flat) -> np.ndarray:
-        codes = self._occ_flat[flat.astype(np.intp)]
-        return self._table_flat[codes + self._table_base[roads]]
+        codes = self._occ_flat.take(flat.astype(np.intp))
+        return self._table_flat.take(codes + self._table_base[roads])
 
     # ------------------------------------------------------------------------------------------
     # Inputs and actions

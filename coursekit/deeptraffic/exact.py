@@ -1,0 +1,349 @@
+"""The game on one road in plain Python: the engine of ``evaluate``'s exact mode.
+
+Why a second implementation
+---------------------------
+The exact evaluation is a chain of 500 runs on a single road (see ``evaluate.py``), 20 cars a
+frame. On 20 numbers a numpy call costs about a microsecond of overhead whatever it computes,
+and a frame of ``Simulation`` makes about a hundred of them; the same frame written as loops
+over Python floats does the arithmetic directly and is several times faster. Python floats are
+IEEE double precision like numpy's float64 (and the original's JavaScript numbers), and every
+formula here is written as in ``sim.py``, operation for operation, so both give the same
+numbers bit for bit. ``tests/test_deeptraffic_exact.py`` runs the two side by side and compares
+every car's position, gas, safety factor and lane after every frame.
+
+``ExactRoad`` follows ``Simulation``'s frame (see the module docstring of ``sim.py`` for the
+rules and the quirks of the original). What differs is only representation:
+
+* The map is a flat list of the *values* the original stores (100 empty, a car's speed, NaN
+  off the road), column by column: cell (col, row) is ``_map[(col + pc) * H + row + pr]``, so
+  a car's cells in one column are consecutive and one slice assignment stamps them.
+* It keeps only what the evaluation needs: no reward sums ``N`` (the evaluation's policy gets
+  no reward) and no count of passed cars.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from coursekit.deeptraffic import rng
+from coursekit.deeptraffic.config import (
+    FRAMES_PER_DECISION,
+    LANES,
+    N_CARS,
+    PATCHES,
+    DeepTrafficConfig,
+)
+from coursekit.deeptraffic.sim import (
+    _LANE_CHANGE_STATE,
+    _NAN_POSITION,
+    _ROW_MARGIN,
+    EGO_BLOCK_PATCH,
+    EGO_GAS,
+    EGO_Y,
+    INITIAL_SAFETY,
+    LATERAL_STEP,
+    RED_GAS,
+    SPAWN_BOTTOM,
+    SPAWN_TOP,
+    check_actions,
+)
+
+__all__ = ["ExactRoad"]
+
+_NAN = float("nan")
+
+
+def _divide(v: float, a: float) -> float:
+    """``v / a`` as IEEE arithmetic does it, also for a = 0 (inf with v's sign, NaN for 0/0),
+    where Python would raise ZeroDivisionError."""
+    if a != 0.0:
+        return v / a
+    if math.isnan(v) or v == 0.0:
+        return _NAN
+    return math.copysign(math.inf, v) * math.copysign(1.0, a)
+
+
+def _safety_factor(values, a: float) -> float:
+    """The safety system for one car, the general case: ``c = min(c, 0.5*(d-1), v/a)`` for
+    each occupied cell d = 1..4 ahead (v < 100), starting from c = 2.
+
+    Used when a <= 0 (a red car that braked to, or a hair below, zero): then v/a can be
+    infinite or NaN, and a NaN must spread as it does in the original's ``Math.min`` and in
+    numpy's ``minimum`` (Python's ``min`` would drop it)."""
+    c = 2.0
+    for d, v in enumerate(values):
+        if v < 100.0:
+            bound = _divide(v, a)
+            if math.isnan(bound) or math.isnan(c):
+                c = _NAN
+            else:
+                c = min(c, 0.5 * d, bound)
+    return c
+
+
+class ExactRoad:
+    """One DeepTraffic road, frame by frame, in Python floats (exactly ``Simulation``'s game).
+
+    ``reset(seed, constructor_draws)`` starts a run (as ``Simulation.reset`` for one road),
+    ``frame(policy)`` advances it one frame (``policy`` gets one car's learning input, shape
+    (1, n_inputs), and returns one action), ``run_score()`` is the run's score so far and
+    ``v`` the state of the ``v`` stream (the next run's constructor draws continue it).
+    """
+
+    def __init__(self, config: DeepTrafficConfig | None = None):
+        self.config = config = config if config is not None else DeepTrafficConfig()
+        self.n_red = config.n_agents
+        L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
+        # Padding as in Simulation: every read and stamp lands inside the list.
+        self._pc = pc = max(1, L)
+        self._pr = pr = max(20, A + 10, B + 12)
+        self._H = H = PATCHES + 2 * pr
+        self._template = [_NAN] * ((LANES + 2 * pc) * H)
+        for col in range(LANES):
+            start = (col + pc) * H + pr
+            self._template[start:start + PATCHES] = [100.0] * PATCHES
+        self._map = list(self._template)
+        self._in_rows = [float(h) for h in range(-A, B)]
+        self._in_cols = list(range(-L, L + 1))
+        self._ready = False
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, seed: int, constructor_draws) -> None:
+        """Start a run: both streams seeded with ``seed``; ``constructor_draws`` are the 40
+        uniforms the car constructors draw (the white cars keep ``1 + 0.7*(0.5*U)`` of their
+        second draw as gas)."""
+        draws = [float(d) for d in constructor_draws]
+        self.u = self.v = rng.seed_state(seed)
+        self.a = [1 + 0.7 * (0.5 * draws[2 * i + 1]) for i in range(N_CARS)]
+        self.c = [INITIAL_SAFETY] * N_CARS
+        self.lane = [0] * N_CARS
+        self.y = [0.0] * N_CARS
+        self._place()
+        self.tx = [20.0 * lane + 4 for lane in self.lane]
+        self.x = list(self.tx)
+        for i in range(1, self.n_red):
+            self.a[i] = RED_GAS
+        self.a[0] = EGO_GAS
+        self.speed = [c * a for c, a in zip(self.c, self.a)]
+        self.G = 0
+        self.E = 1.5
+        self.score_sum = 0.0
+        self.frames_done = 0
+        self._changing = False
+        self._ready = True
+
+    def _place(self) -> None:
+        """The original's placement, literally: a list of the free cells k = 7*patch + lane;
+        placing a car deletes its block of 16 patches from -4 to +11, and an entry that is not
+        in the list deletes the last element instead (quirk)."""
+        free = list(range(7 * PATCHES))
+
+        def remove_block(patch, lane):
+            for g in range(-4, 12):
+                p = patch + g
+                k = 7 * p + lane
+                if 0 <= p < PATCHES and k in free:
+                    free.remove(k)
+                else:
+                    free.pop()
+
+        self.y[0], self.lane[0] = EGO_Y, 3
+        remove_block(EGO_BLOCK_PATCH, 3)
+        u = self.u
+        for car in range(1, N_CARS):
+            u = rng.step(u)
+            k = free[math.floor(len(free) * rng.uniform(u))]
+            patch, lane = k // 7, k % 7
+            remove_block(patch, lane)
+            self.lane[car] = lane
+            self.y[car] = float(math.floor(patch / 70 * 700))  # quirk: 10*patch - 1 for 7
+        self.u = u
+
+    # ------------------------------------------------------------------------------------------
+    def frame(self, policy) -> None:
+        """One frame: steps 1-10 of the original's frame (see ``sim.py``)."""
+        if not self._ready:
+            raise RuntimeError("call reset() before the first frame")
+        floor = math.floor
+        X, Y, A, C, TX, LANE, SP = self.x, self.y, self.a, self.c, self.tx, self.lane, self.speed
+        n_red, H = self.n_red, self._H
+        origin = self._pc * H + self._pr  # flat index of cell (col 0, row 0)
+        grid = self._map
+        grid[:] = self._template  # 1. clear the map
+        E, v, sliding = self.E, self.v, self._changing
+        # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
+        # in car i's safety column at its top row, or -1 when its rows must be computed by
+        # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
+        safety_top = [-1] * N_CARS
+        changing = False
+        for i in range(N_CARS):
+            sp = SP[i]
+            y = Y[i] - (sp - E)
+            x, tx = X[i], TX[i]
+            if sliding and x != tx:  # (x == tx: the original's snap changes nothing)
+                d = tx - x
+                if abs(d) < LATERAL_STEP:
+                    x = tx
+                else:
+                    x += math.copysign(LATERAL_STEP, d)
+                    changing = True
+                X[i] = x
+            if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
+                if math.isnan(y):
+                    raise FloatingPointError(_NAN_POSITION)
+                v = rng.step(v)
+                lane = floor(7 * rng.uniform(v))
+                LANE[i] = lane
+                X[i] = TX[i] = 20.0 * lane + 4
+                if i >= n_red:
+                    v = rng.step(v)
+                    A[i] = 1 + 0.7 * (0.5 * rng.uniform(v))
+                Y[i] = SPAWN_BOTTOM if y < -68.0 else SPAWN_TOP
+                continue  # entirely off the map: its stamp writes nothing
+            Y[i] = y
+            # The stamp: rows floor(y/10) .. floor((y + 30)/10) in columns x/20, (x + 10)/20.
+            if x == tx:
+                col0 = col1 = col_s = LANE[i]  # x = 20*lane + 4: every column is the lane
+            else:
+                col0, col1 = floor(x / 20), floor((x + 10) / 20)
+                col_s = floor((x + 7.5) / 20)
+            q = y / 10
+            row0 = floor(q)
+            if _ROW_MARGIN <= q - row0 <= 1 - _ROW_MARGIN:  # see sim._ROW_MARGIN
+                row6 = row0 + 3
+                safety_top[i] = col_s * H + origin + row0
+            else:
+                row6 = floor((y + 30) / 10)
+            # Only cells on the road are written. (A conditional costs less than max() here.)
+            lo = row0 if row0 > 0 else 0  # noqa: FURB136
+            hi = row6 if row6 < PATCHES - 1 else PATCHES - 1  # noqa: FURB136
+            if lo <= hi:
+                n = hi - lo + 1
+                start = col0 * H + origin + lo
+                grid[start:start + n] = [sp] * n
+                if col1 != col0:
+                    start += H
+                    grid[start:start + n] = [sp] * n
+        self._changing = changing
+        # 3. Scroll.
+        self.E = 1.5 - (Y[0] - EGO_Y)
+        # 4. Safety system, then (white cars) a random lane change, car by car.
+        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
+        for i, k in enumerate(safety_top):
+            if k >= 0:
+                v1, v2, v3, v4 = grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4]
+            else:
+                v1, v2, v3, v4 = self._safety_values(i)
+            ai = A[i]
+            c = 2.0
+            if v1 < 100.0 or v2 < 100.0 or v3 < 100.0 or v4 < 100.0:
+                if ai > 0.0:  # v/a is finite: the plain minimum is the original's
+                    if v1 < 100.0:
+                        c = min(c, 0.0, v1 / ai)
+                    if v2 < 100.0:
+                        c = min(c, 0.5, v2 / ai)
+                    if v3 < 100.0:
+                        c = min(c, 1.0, v3 / ai)
+                    if v4 < 100.0:
+                        c = min(c, 1.5, v4 / ai)
+                else:
+                    c = _safety_factor((v1, v2, v3, v4), ai)
+            C[i] = c
+            SP[i] = c * ai
+            if i >= n_red:
+                v = v * multiplier % modulus  # (rng.step, inlined)
+                if v > _LANE_CHANGE_STATE and rng.uniform(v) > 0.99 + 0.004 * c:
+                    v = v * multiplier % modulus
+                    self.try_lane_change(i, -1 if rng.uniform(v) > 0.5 else 1)
+        self.v = v
+        # 5. Extra red car i decides on frames with G mod 30 == 3*i.
+        phase = self.G % FRAMES_PER_DECISION
+        if phase and phase % 3 == 0 and phase // 3 < n_red:
+            self._decide(phase // 3, policy)
+        # 6., 8., 9. The ego's second stamp, its decision and action.
+        if phase == 0:
+            self._stamp_ego()
+            self._decide(0, policy)
+        # 10. The score: O += max(0, c_i*a_i) / n_red, red car by red car.
+        self.G += 1
+        self.frames_done += 1
+        if n_red == 1:
+            sp = SP[0]
+            self.score_sum += sp if not sp <= 0.0 else 0.0  # (numpy's maximum keeps a NaN)
+        else:
+            for i in range(n_red):
+                sp = SP[i]
+                self.score_sum += (sp if not sp <= 0.0 else 0.0) / n_red
+
+    def _safety_values(self, i: int):
+        """The 4 cells ahead of car i by the original's formulas: column (x + 7.5)/20, rows
+        (y - 10*d)/10, floored (reads off the map give NaN: no braking)."""
+        col = math.floor((self.x[i] + 7.5) / 20)
+        y, base = self.y[i], (col + self._pc) * self._H + self._pr
+        return tuple(self._map[base + math.floor((y - 10.0 * d) / 10)] for d in (1, 2, 3, 4))
+
+    def _stamp_ego(self) -> None:
+        """Step 6: the ego's cells get its speed after the safety system."""
+        x, y, value = self.x[0], self.y[0], self.speed[0]
+        rows = [math.floor((y + dy) / 10) for dy in (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)]
+        for col in {math.floor(x / 20), math.floor((x + 10) / 20)}:
+            base = (col + self._pc) * self._H + self._pr
+            for row in rows:
+                if 0 <= row < PATCHES:
+                    self._map[base + row] = value
+
+    def learning_inputs(self, car: int) -> np.ndarray:
+        """Car ``car``'s learning input, shape (1, n_inputs), as ``Simulation.learning_inputs``:
+        rows floor(floor(y)/10 + h), lanes lane + g, value/100, off the road 0."""
+        top = math.floor(self.y[car]) / 10
+        lane, grid, H, pr, pc = self.lane[car], self._map, self._H, self._pr, self._pc
+        values = []
+        for h in self._in_rows:
+            row = math.floor(top + h)
+            for g in self._in_cols:
+                value = grid[(lane + g + pc) * H + pr + row] / 100
+                values.append(0.0 if math.isnan(value) else value)
+        return np.array(values).reshape(1, -1)
+
+    def _decide(self, car: int, policy) -> None:
+        action = int(check_actions(policy(self.learning_inputs(car)), 1)[0])
+        self.apply_action(car, action)
+
+    def apply_action(self, car: int, action: int) -> None:
+        """1 accelerate (a += 0.02 if a < 2), 2 decelerate (a -= 0.02 if a > 0), 3 / 4 try a
+        lane change left / right."""
+        a = self.a[car]
+        if action == 1 and a < 2:
+            self.a[car] = a + 0.02
+        elif action == 2 and a > 0:
+            self.a[car] = a - 0.02
+        self.speed[car] = self.c[car] * self.a[car]
+        if action == 3 or action == 4:
+            self.try_lane_change(car, -1 if action == 3 else 1)
+
+    def try_lane_change(self, car: int, s: int) -> None:
+        """Start a lane change in direction s if the car is on its lane (|x - (20*lane + 4)|
+        < 0.5) and the cells of column (x + 7.5)/20 + s at rows y/10 + f, f = -3a, -3a + 1, ...
+        while f < 4, are all free (>= 100; off the road, NaN, is not)."""
+        x, lane = self.x[car], self.lane[car]
+        if not abs(x - (20 * lane + 4)) < 0.5:
+            return
+        col = math.floor((x + 7.5) / 20 + s)
+        base = (col + self._pc) * self._H + self._pr
+        y10 = self.y[car] / 10
+        f = -3 * self.a[car]
+        while f < 4:
+            if not self._map[base + math.floor(y10 + f)] >= 100:
+                return
+            f += 1
+        self.lane[car] = lane = lane + s
+        self.tx[car] = 20.0 * lane + 4
+        self._changing = True
+
+    def run_score(self) -> float:
+        """The run's score so far: ``floor(O / F * 2000) / 100``."""
+        if self.frames_done == 0:
+            raise RuntimeError("no frame has been run yet")
+        return math.floor(self.score_sum / self.frames_done * 2000) / 100
