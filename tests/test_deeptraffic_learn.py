@@ -363,3 +363,11 @@ def test_keep_best_returns_the_best_validated_net():
     scores = [score for _, score in agent.record["validation"]]
     assert len(scores) == 2 and agent.record["best_validation"] == max(scores)
     assert validate(agent, 8) == max(scores)  # the returned weights are the best ones
+
+
+def test_evaluate_takes_a_trained_nets_game_settings():
+    agent = _agent(default_config(patches_ahead=4, lanes_side=2))
+    result = evaluate(agent, runs=3, frames=200, mode="fast")
+    assert result.config == agent.config.game
+    with pytest.raises(ValueError, match="trained on 20 inputs"):
+        evaluate(agent, runs=3, frames=200, mode="fast", patches_ahead=5)

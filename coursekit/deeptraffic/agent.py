@@ -9,7 +9,10 @@ agent remembers them per row of its input: row i is one car, called once per dec
 same order (``evaluate`` does this: one row per road). The memory starts empty (zeros, action
 0) and starts over when the number of rows changes or on ``reset()``. With other agents on the
 road, ``evaluate`` asks the policy for the ego and each extra red car in turn (frames
-G mod 30 = 0, 3, 6, ...), so the agent keeps one memory per red car and cycles through them.
+G mod 30 = 0, 3, 6, ...), so the agent keeps one memory per red car and cycles through them;
+it counts the red cars of the game it was trained for (``config.other_agents``), so a net with
+a temporal window drives its own game: evaluated with another number of other agents, the
+cars' memories would mix (a net without one, T = 0, drives any of them).
 
 The file
 --------

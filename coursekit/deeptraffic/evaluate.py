@@ -149,10 +149,11 @@ def evaluate(policy, runs: int | None = None, frames: int | None = None, mode: s
              batch_roads: int = 500, progress: bool = False, **config_kwargs) -> EvaluationResult:
     """Evaluate ``policy`` as the original game does; see the module docstring.
 
-    policy: an action 0..4, a function from inputs (n, n_inputs) to n actions, a ConvNetJS
-    network or the path of its ``Net.toJSON()`` file. config (or keyword arguments
-    ``lanes_side``, ``patches_ahead``, ``patches_behind``, ``other_agents``): the game's
-    parameters. protocol: "2018" (default: 500 runs of 2000 frames, the original's score) or
+    policy: an action 0..4, a function from inputs (n, n_inputs) to n actions, a trained net
+    (``Agent``, from ``train`` or ``load_agent``), a ConvNetJS network or the path of its
+    ``Net.toJSON()`` file. config (or keyword arguments ``lanes_side``, ``patches_ahead``,
+    ``patches_behind``, ``other_agents``): the game's parameters; left out for a trained net,
+    the game it was trained for. protocol: "2018" (default: 500 runs of 2000 frames, the original's score) or
     "2017" (10 runs of 54,000 frames, about 30 simulated minutes each, the median run score;
     the course's older protocol, from the reference ``deeptraffic.md``, "Scores"). runs,
     frames: override the protocol's (e.g. a shorter 2017-style check). seed: the fast mode's
@@ -181,12 +182,20 @@ def evaluate_many(policies, runs: int | None = None, frames: int | None = None,
     runs = _check_positive("runs", default_runs if runs is None else runs)
     frames = _check_positive("frames", default_frames if frames is None else frames)
     batch_roads = _check_positive("batch_roads", batch_roads)
-    if config is None:
+    trained_for = {p.config.game for p in policies if hasattr(getattr(p, "config", None), "game")}
+    if config is None and not config_kwargs and len(trained_for) == 1:
+        config = trained_for.pop()  # a trained net (Agent) brings the game it was trained for
+    elif config is None:
         config = DeepTrafficConfig(**config_kwargs)
     elif config_kwargs:
         raise TypeError("give either config or its fields as keyword arguments, not both")
     policies = [as_policy(p) for p in policies]
     for policy in policies:
+        n_inputs = getattr(getattr(policy, "config", None), "num_states", None)
+        if n_inputs is not None and n_inputs != config.n_inputs:
+            raise ValueError(f"the net was trained on {n_inputs} inputs but lanes_side="
+                             f"{config.lanes_side}, patches_ahead={config.patches_ahead}, "
+                             f"patches_behind={config.patches_behind} give {config.n_inputs}")
         if isinstance(policy, ConvNetJSNet) and policy.n_inputs != config.n_inputs:
             raise ValueError(f"the network takes {policy.n_inputs} inputs but lanes_side="
                              f"{config.lanes_side}, patches_ahead={config.patches_ahead}, "
