@@ -371,3 +371,11 @@ def test_evaluate_takes_a_trained_nets_game_settings():
     assert result.config == agent.config.game
     with pytest.raises(ValueError, match="trained on 20 inputs"):
         evaluate(agent, runs=3, frames=200, mode="fast", patches_ahead=5)
+
+
+def test_instructor_config_is_a_valid_modern_setting():
+    from coursekit.deeptraffic.brain import instructor_config
+
+    cfg = instructor_config()
+    assert cfg.network_size == 7 * 50 and cfg.optimizer == "adam" and cfg.double_dqn
+    assert instructor_config(gamma=0.9).gamma == 0.9

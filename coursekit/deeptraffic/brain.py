@@ -78,6 +78,7 @@ __all__ = [
     "default_config",
     "epsilon_greedy",
     "epsilon_schedule",
+    "instructor_config",
     "net_input",
     "net_input_size",
     "td_loss",
@@ -211,6 +212,30 @@ def _check_real(cfg, name, low, high):
 def default_config(**changes) -> TrainingConfig:
     """The course's default student network and learner settings (edit it like the page)."""
     return TrainingConfig(**changes)
+
+
+def instructor_config(**changes) -> TrainingConfig:
+    """The instructor's net: a wide view, two layers of 128, gamma 0.98, modern options.
+
+    Trained with ``train(instructor_config(), seed=0, faithful=False, keep_best=100000)``
+    (``benchmarks/train_instructor_net.py``): 800,000 decisions on 64 roads, about 17 minutes
+    of a loaded 2-core laptop CPU; it scores 72.11 mph in fast mode and 71.32 mph in exact mode
+    (the leaderboard's best was 76.6). Compare the default network's 65-66 mph.
+    """
+    settings = {
+        "lanes_side": 3, "patches_ahead": 40, "patches_behind": 10,
+        "train_iterations": 800_000,
+        "layer_defs": [{"type": "fc", "num_neurons": 128, "activation": "relu"},
+                       {"type": "fc", "num_neurons": 128, "activation": "relu"},
+                       {"type": "regression", "num_neurons": N_ACTIONS}],
+        "gamma": 0.98, "experience_size": 100_000, "start_learn_threshold": 2000,
+        "learning_steps_total": 300_000, "learning_steps_burnin": 5000, "epsilon_min": 0.05,
+        "learning_rate": 0.0003, "batch_size": 128,
+        "optimizer": "adam", "target_update": 1000, "double_dqn": True, "loss": "huber",
+        "updates_per_step": 8, "n_roads": 64,
+    }
+    settings.update(changes)
+    return TrainingConfig(**settings)
 
 
 def net_input_size(num_states: int, temporal_window: int) -> int:
