@@ -29,7 +29,7 @@ import numpy as np
 from matplotlib.colors import Normalize, to_rgb
 from matplotlib.patches import Polygon, Rectangle
 
-__all__ = ["plot_convergence", "plot_gridworld", "plot_q_values", "plot_regimes"]
+__all__ = ["in_notebook", "plot_convergence", "plot_gridworld", "plot_q_values", "plot_regimes"]
 
 WALL_COLOUR = "#404040"
 FREE_COLOUR = "#f7f7f7"
@@ -415,3 +415,13 @@ def plot_regimes(world_factory, regimes, axes=None, title=None):
     if title is not None:
         fig.suptitle(title)
     return fig
+
+
+def in_notebook() -> bool:
+    """True inside a Jupyter kernel (where widgets can be shown), False in a script."""
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover
+        return False
+    shell = get_ipython()
+    return shell is not None and hasattr(shell, "kernel")

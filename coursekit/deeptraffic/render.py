@@ -457,15 +457,6 @@ def save_gif(policy, path, frames: int = 300, overlay=None, seed: int = 1, *, ev
     return path
 
 
-def _in_notebook() -> bool:
-    try:
-        from IPython import get_ipython
-    except ImportError:  # pragma: no cover
-        return False
-    shell = get_ipython()
-    return shell is not None and hasattr(shell, "kernel")
-
-
 def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int = 2,
            static: bool | None = None, config=None, **config_kwargs):
     """An ipywidgets player of ``policy`` driving: play / pause, a frame slider, an overlay
@@ -474,7 +465,9 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
     overlay = check_overlay(overlay)
     states = simulate(policy, frames, seed, every=every, config=config, **config_kwargs)
     if static is None:
-        static = not _in_notebook()
+        from coursekit.plots import in_notebook
+
+        static = not in_notebook()
     widgets = None
     if not static:
         try:

@@ -244,15 +244,6 @@ def save_gif(path, driver="expert", track="oval", steps: int = 400, every: int =
     return path
 
 
-def _in_notebook() -> bool:
-    try:
-        from IPython import get_ipython
-    except ImportError:  # pragma: no cover
-        return False
-    shell = get_ipython()
-    return shell is not None and hasattr(shell, "kernel")
-
-
 def player(recording: Recording, every: int = 2, static: bool | None = None):
     """An ipywidgets player of a Recording (play / pause, a step slider). Without a notebook
     kernel, or with ``static=True``, returns the figure of the last step instead."""
@@ -260,7 +251,9 @@ def player(recording: Recording, every: int = 2, static: bool | None = None):
 
     frames = _frames(recording, every)
     if static is None:
-        static = not _in_notebook()
+        from coursekit.plots import in_notebook
+
+        static = not in_notebook()
     if static:
         fig = plt.figure(figsize=(8.0, 4.0))
         plt.close(fig)
