@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 
@@ -78,7 +79,13 @@ def _deeptraffic_config(args, policy=None):
     from coursekit.deeptraffic import Agent, DeepTrafficConfig
 
     if isinstance(policy, Agent):  # a net file knows the game it was trained for
-        return policy.config.game
+        view = (args.lanes_side, args.patches_ahead, args.patches_behind)
+        game = policy.config.game
+        trained = (game.lanes_side, game.patches_ahead, game.patches_behind)
+        if view not in (trained, (1, 10, 0)):
+            raise ValueError(f"the net sees lanes_side, patches_ahead, patches_behind = "
+                             f"{trained}, set by its file: leave out --lanes-side/--patches-*")
+        return dataclasses.replace(game, other_agents=args.other_agents)
     return DeepTrafficConfig(lanes_side=args.lanes_side, patches_ahead=args.patches_ahead,
                              patches_behind=args.patches_behind, other_agents=args.other_agents)
 
@@ -126,7 +133,7 @@ def _deeptraffic_train(args) -> int:
     try:
         config = config_from_file(args.config)
         if args.iterations is not None:
-            config.train_iterations = args.iterations
+            config = dataclasses.replace(config, train_iterations=args.iterations)
         agent = train(config, seed=args.seed, faithful=not args.modern, n_roads=args.roads,
                       checkpoint=args.out, checkpoint_every=max(1, config.train_iterations // 10))
     except (ValueError, TypeError, FileNotFoundError, NetFileError) as exc:

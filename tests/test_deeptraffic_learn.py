@@ -227,8 +227,9 @@ def test_loading_never_runs_code_from_the_file(tmp_path):
 
     path = tmp_path / "evil.pt"
     torch.save({"format": "coursekit-deeptraffic-net", "payload": Evil()}, path)
-    with pytest.raises(NetFileError, match="not a coursekit DeepTraffic net file"):
+    with pytest.raises(NetFileError, match="refused, never executed") as refused:
         load_agent(path)
+    assert "weights_only=False" not in str(refused.value)  # no advice to turn the check off
     path.write_bytes(pickle.dumps(Evil(), protocol=2))
     with pytest.raises(NetFileError):
         load_agent(path)
@@ -379,3 +380,39 @@ def test_instructor_config_is_a_valid_modern_setting():
     cfg = instructor_config()
     assert cfg.network_size == 7 * 50 and cfg.optimizer == "adam" and cfg.double_dqn
     assert instructor_config(gamma=0.9).gamma == 0.9
+
+
+def test_config_files_with_unknown_or_javascript_names_are_refused(tmp_path):
+    from coursekit.deeptraffic.train import config_from_file
+
+    path = tmp_path / "c.py"
+    path.write_text("lanes_side = 2\npatchesAhead = 20\ntemporal_windw = 3\n")
+    with pytest.raises(ValueError, match=r"patchesAhead \(did you mean patches_ahead\?\)"):
+        config_from_file(path)
+    path.write_text("import numpy as np\nlanes_side = np.int64(2)\ngamma = np.float64(0.7)\n")
+    cfg = config_from_file(path)
+    assert type(cfg.lanes_side) is int and type(cfg.gamma) is float
+
+
+def test_more_bad_settings():
+    with pytest.raises(ValueError, match="never learns"):
+        default_config(experience_size=100)
+    with pytest.raises(ValueError, match="momentum"):
+        default_config(momentum=5.0)
+    cfg = default_config(random_action_distribution=[0.2, 0.2, 0.2, 0.2, 0.2000001])
+    assert sum(cfg.random_action_distribution) == pytest.approx(1, abs=1e-12)
+    with pytest.raises(ValueError, match="n_roads"):
+        train(default_config(), n_roads=0, progress=False)
+    torch.manual_seed(0)
+    expected = torch.rand(1)
+    torch.manual_seed(0)
+    default_config()  # checking a config leaves torch's random state alone
+    assert torch.equal(torch.rand(1), expected)
+
+
+def test_ragged_weights_are_a_net_file_error(tmp_path):
+    data = torch.load(_agent().save(tmp_path / "ok.pt"), weights_only=True)
+    data["state_dict"]["0.weight"] = [[1.0, 2.0], [3.0]]
+    torch.save(data, tmp_path / "ragged.pt")
+    with pytest.raises(NetFileError, match="not arrays of numbers"):
+        load_agent(tmp_path / "ragged.pt")

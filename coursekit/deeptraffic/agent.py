@@ -20,12 +20,14 @@ The file
 dict of numbers and strings, the weights as tensors, the training record as lists of numbers.
 :func:`load_agent` reads it with ``torch.load(weights_only=True)``, which refuses anything that
 is not plain data, so loading a file never runs code from it; it then checks that the weights
-fit the config's layers, and, if you pass a config, that the file was trained with it.
+fit the config's layers, and, if you pass a config, that its network settings (the learning
+input, temporal_window, layer_defs) are the config's.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -109,14 +111,14 @@ class Agent:
 
     def to_data(self) -> dict:
         """The config and the weights as plain data (dicts, lists, numpy arrays)."""
-        return {"config": self.config.to_dict(),
+        return {"config": _plain(self.config.to_dict()),
                 "state_dict": {k: v.detach().numpy().copy()
                                for k, v in self.net.state_dict().items()}}
 
     def save(self, path) -> Path:
         """Write config, weights and training record to ``path`` (atomically)."""
         path = Path(path)
-        data = {"format": FORMAT, "version": VERSION, "config": self.config.to_dict(),
+        data = {"format": FORMAT, "version": VERSION, "config": _plain(self.config.to_dict()),
                 "state_dict": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
                 "record": _plain(self.record)}
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -154,9 +156,14 @@ def load_agent(path, config: TrainingConfig | None = None) -> Agent:
                            f"most {MAX_FILE_BYTES} bytes")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:
+        raise NetFileError(f"{path} is not a coursekit DeepTraffic net file: it is corrupt or "
+                           "holds objects other than plain data (refused, never executed); a "
+                           "net file holds only its config, weights and record "
+                           "(Agent.save)") from None
     except Exception as exc:  # noqa: BLE001 -- any unreadable or non-data file: say so
         raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (saved with "
-                           f"Agent.save): {type(exc).__name__}: {str(exc)[:300]}") from None
+                           f"Agent.save): {type(exc).__name__}: {str(exc)[:200]}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (no "
                            f"format={FORMAT!r} entry)")
@@ -167,6 +174,13 @@ def load_agent(path, config: TrainingConfig | None = None) -> Agent:
         return agent_from_data(data, config)
     except NetFileError as exc:
         raise NetFileError(f"{path}: {exc}") from None
+
+
+def _net_setting(config: TrainingConfig, name: str):
+    value = getattr(config, name)
+    if name == "layer_defs":  # the input layer is optional: its size follows from the rest
+        value = [d for d in value if d.get("type") != "input"]
+    return value
 
 
 def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
@@ -180,15 +194,18 @@ def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
     except (KeyError, TypeError, ValueError) as exc:
         raise NetFileError(f"its config is not valid: {exc}") from None
     if config is not None:
-        diffs = [f"{k}: file {getattr(saved, k)!r}, config {getattr(config, k)!r}"
-                 for k in NET_SETTINGS if getattr(saved, k) != getattr(config, k)]
+        diffs = [f"{k}: file {_net_setting(saved, k)!r}, config {_net_setting(config, k)!r}"
+                 for k in NET_SETTINGS if _net_setting(saved, k) != _net_setting(config, k)]
         if diffs:
             raise NetFileError("it does not match the config: " + "; ".join(diffs))
     net = build_network(saved)
     state = data.get("state_dict")
     if isinstance(state, dict):
-        state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32))
-                 if isinstance(v, (np.ndarray, list)) else v for k, v in state.items()}
+        try:
+            state = {k: torch.as_tensor(np.asarray(v, dtype=np.float32))
+                     if isinstance(v, (np.ndarray, list)) else v for k, v in state.items()}
+        except (ValueError, TypeError) as exc:
+            raise NetFileError(f"the weights are not arrays of numbers: {exc}") from None
     expected = {k: tuple(v.shape) for k, v in net.state_dict().items()}
     if not isinstance(state, dict) or set(state) != set(expected) or any(
             not isinstance(state[k], torch.Tensor) or tuple(state[k].shape) != shape

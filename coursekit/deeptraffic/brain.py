@@ -45,8 +45,8 @@ Every decision, ``learn(state, last_reward)`` calls ``backward(last_reward)`` th
 
 Batched: one :class:`Brain` drives ``n`` agents at once (many roads, and the extra red cars on
 each road). Each agent keeps its own windows of past states, actions and rewards; they share
-the network and the memory, and ``backward`` does one SGD step per agent's decision, as ``n``
-original brains taking turns would (``faithful=True``). With ``faithful=False`` the opt-in
+the network and the memory, and ``backward`` does one SGD step per agent's decision, as one
+original brain taking n turns would (``faithful=True``). With ``faithful=False`` the opt-in
 modern options apply (``optimizer="adam"``, ``target_update``, ``double_dqn``,
 ``loss="huber"``, ``updates_per_step``).
 
@@ -109,7 +109,8 @@ class TrainingConfig:
     "adam"), ``target_update`` (copy the network into a target network every this many SGD
     steps; 0: no target network), ``double_dqn``, ``loss`` ("l2" or "huber"),
     ``updates_per_step`` (SGD steps per batched decision of all agents; 0: one per agent, as
-    the original) and ``n_roads`` (roads driving and learning at once).
+    the original) and ``n_roads`` (roads driving and learning at once). Adam ignores
+    ``momentum`` and ``l2_decay`` (it has its own moments and no weight decay here).
     """
 
     lanes_side: int = 1
@@ -157,16 +158,31 @@ class TrainingConfig:
             _check_real(self, name, 0.0, 1.0)
         for name in ("learning_rate", "momentum", "l2_decay"):
             _check_real(self, name, 0.0, math.inf)
+        if self.momentum >= 1:
+            raise ValueError(f"momentum must be in [0, 1), got {self.momentum!r}")
+        if self.start_learn_threshold >= self.experience_size:
+            raise ValueError(f"start_learn_threshold ({self.start_learn_threshold}) must be "
+                             f"smaller than experience_size ({self.experience_size}), or the "
+                             "net never learns")
+        if not isinstance(self.double_dqn, bool):
+            raise TypeError(f"double_dqn must be True or False, got {self.double_dqn!r}")
         if self.random_action_distribution is not None:
             p = np.asarray(self.random_action_distribution, dtype=float)
             if p.shape != (N_ACTIONS,) or np.any(p < 0) or abs(p.sum() - 1) > 1e-6:
                 raise ValueError(f"random_action_distribution must be {N_ACTIONS} probabilities "
                                  f"summing to 1, got {self.random_action_distribution!r}")
+            self.random_action_distribution = (p / p.sum()).tolist()  # exactly 1 for numpy
+        # numpy numbers (from a config file) become plain ones, so a saved net stays plain data
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (np.integer, np.floating)):
+                setattr(self, f.name, value.item())
         if self.optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
-        build_network(self)  # checks the layers
+        with torch.random.fork_rng():  # checking the layers must not move torch's random state
+            build_network(self)
 
     @property
     def game(self) -> DeepTrafficConfig:

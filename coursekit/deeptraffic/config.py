@@ -29,6 +29,7 @@ __all__ = [
     "MAX_OTHER_AGENTS",
     "N_ACTIONS",
     "N_CARS",
+    "PASS_MARK",
     "PATCHES",
     "PATCH_LENGTH",
     "DeepTrafficConfig",
@@ -43,6 +44,7 @@ FRAMES_PER_DECISION = 30  # the ego decides on frames G with G mod 30 == 0
 N_ACTIONS = 5
 ACTIONS = ("no action", "accelerate", "decelerate", "lane change left", "lane change right")
 MAX_OTHER_AGENTS = 9  # the original allows 0..9 after loading
+PASS_MARK = 65.0  # mph: the course's requirement for a trained net
 
 # Upper limits that keep the learning input on a sensible part of the road. The road has 7 lanes
 # (so 6 lanes to a side see all of it) and 70 patches.

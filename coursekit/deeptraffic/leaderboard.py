@@ -20,11 +20,12 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from coursekit.deeptraffic.agent import NetFileError, load_agent
+from coursekit.deeptraffic.config import PASS_MARK
 from coursekit.deeptraffic.evaluate import MODES, evaluate_many
 
 __all__ = ["leaderboard"]
 
-PASS_MARK = 65.0  # the course's requirement, mph
+
 
 
 def _evaluate_group(paths, runs, frames, mode):
@@ -53,7 +54,7 @@ def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: in
             continue
         try:
             agent = load_agent(path)
-        except (NetFileError, OSError) as exc:
+        except (NetFileError, ValueError, OSError) as exc:
             row["error"] = str(exc).replace(str(path), path.name)
             continue
         game = agent.config.game

@@ -22,9 +22,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import difflib
 import io
 import math
+import re
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -101,7 +104,17 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     ``record["interrupted"] = True`` (and saved to the checkpoint): a trained net is not lost.
     """
     config = config or default_config()
-    roads = config.n_roads if n_roads is None else int(n_roads)
+    roads = config.n_roads if n_roads is None else n_roads
+    if isinstance(roads, bool) or not isinstance(roads, int) or roads < 1:
+        raise ValueError(f"n_roads must be a positive integer, got {roads!r}")
+    for name, value in (("keep_best", keep_best), ("checkpoint_every", checkpoint_every),
+                        ("log_every", log_every), ("validation_runs", validation_runs)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                  or value < (0 if name == "keep_best" else 1)):
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if checkpoint is not None and not Path(checkpoint).resolve().parent.is_dir():
+        raise FileNotFoundError(f"the checkpoint's folder does not exist: "
+                                f"{Path(checkpoint).parent}")
     game = config.game
     n_agents = game.n_agents
     steps = math.ceil(config.train_iterations / roads)
@@ -148,7 +161,7 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
                     _log(record, decisions, window_reward / (window_n * n_agents),
                          window_mph / window_n, brain, start)
                     window_reward, window_mph, window_n = 0.0, 0.0, 0
-                    next_log += log_every
+                    next_log = (decisions // log_every + 1) * log_every
                     bar.set_postfix(mph=f"{record['mph'][-1]:.1f}",
                                     eps=f"{brain.epsilon:.2f}", refresh=False)
                     if curve is not None:
@@ -160,10 +173,10 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
                     record["validation"].append([decisions, score])
                     if score > best[0]:
                         best = (score, {k: v.clone() for k, v in brain.net.state_dict().items()})
-                    next_check += keep_best
+                    next_check = (decisions // keep_best + 1) * keep_best
                 if checkpoint is not None and decisions >= next_save:
                     agent.save(checkpoint)
-                    next_save += checkpoint_every
+                    next_save = (decisions // checkpoint_every + 1) * checkpoint_every
         except KeyboardInterrupt:
             record["interrupted"] = True
         finally:
@@ -242,7 +255,10 @@ def config_from_file(path) -> TrainingConfig:
     if not path.is_file():
         raise FileNotFoundError(f"no such config file: {path}")
     if path.suffix == ".json":
-        return TrainingConfig.from_dict(json.loads(path.read_text()))
+        try:
+            return TrainingConfig.from_dict(json.loads(path.read_text()))
+        except (json.JSONDecodeError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path.name}: {exc}") from None
     if path.suffix != ".py":
         raise ValueError(f"a config file is .py or .json, got {path.name}")
     names = runpy.run_path(str(path))
@@ -252,8 +268,20 @@ def config_from_file(path) -> TrainingConfig:
         raise TypeError(f"{path.name}: `config` must be a TrainingConfig (from "
                         f"coursekit.deeptraffic import default_config), got "
                         f"{type(names['config']).__name__}")
-    fields = {f.name for f in dataclasses.fields(TrainingConfig)}
+    fields = sorted(f.name for f in dataclasses.fields(TrainingConfig))
     settings = {k: v for k, v in names.items() if k in fields}
+    unknown = [k for k, v in names.items() if k not in fields and not k.startswith("_")
+               and not callable(v) and not isinstance(v, types.ModuleType)]
+    if unknown:
+        hints = []
+        for name in unknown:
+            snake = re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
+            close = [snake] if snake in fields else difflib.get_close_matches(name, fields, 1)
+            hints.append(f"{name}" + (f" (did you mean {close[0]}?)" if close else ""))
+        raise ValueError(f"{path.name} sets unknown setting(s): {', '.join(hints)}. The course "
+                         "page's camelCase names are snake_case here, and tdtrainer_options / "
+                         "opt.* become settings of their own (learning_rate, gamma, ...); "
+                         f"the settings are {', '.join(fields)}")
     if not settings:
         raise ValueError(f"{path.name} sets no training settings: assign `config = "
                          f"default_config(...)` or settings such as `lanes_side = 1`")

@@ -5,8 +5,9 @@ are exact: the random numbers an answer uses are given to it as uniforms, so a r
 compute the same result. The trained net (q7, q8) is judged by its DeepTraffic score: it comes
 back from the student's kernel as data (its config and weights, never code) and the grader
 evaluates it itself with the original protocol's 500 runs x 2000 frames in fast mode, seed 0
-(the same roads for every student; the exact mode's chained runs give the same score to within
-about 0.3 mph, see ``coursekit.deeptraffic.evaluate``).
+(the same roads for every student; the exact mode's chained runs score the same net
+differently by the noise of a median of 500 runs, typically a few tenths of a mph and now and
+then nearly 1 mph, see ``coursekit.deeptraffic.evaluate``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import hashlib
 import numpy as np
 
 from coursekit.checking import Case, Lab
+from coursekit.deeptraffic.config import PASS_MARK  # 65 mph, the course's requirement
 
 lab = Lab("lab3_deeptraffic")
 check = lab.check
@@ -24,7 +26,6 @@ check = lab.check
 FORBID = [f"coursekit.deeptraffic.brain.{name}" for name in (
     "td_target", "td_loss", "epsilon_schedule", "epsilon_greedy", "net_input")]
 
-PASS_MARK = 65.0  # mph, the course's requirement
 BONUS_MARKS = (68.0, 71.0)
 EVALUATION = {"runs": 500, "frames": 2000, "mode": "fast", "seed": 0}
 

@@ -66,15 +66,18 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
                tau: float = 0.005, noise: float = 0.3, batch_size: int = 128,
                buffer_size: int = 100_000, learn_start: int = 200, episode_steps: int = 1000,
                tracks=None, seed: int = 0, progress: bool = False, log_every: int = 100,
-               checkpoint=None) -> Policy:
+               checkpoint=None, network: dict | None = None) -> Policy:
     """Train a DDPG driver for ``steps`` loop steps of ``n_cars`` cars (one update of critic,
-    actor and targets per step). Returns the actor as a Policy ("tanh" head); its record:
+    actor and targets per step). network: PilotNet settings for the actor of a camera
+    observation (see :func:`.dqn.make_net`; the critic of an image is an MLP of its pixels
+    and the command). Returns the actor as a Policy ("tanh" head); its record:
     per ``log_every`` steps the losses and the mean distance of the episodes that ended."""
     check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, tau=tau)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     observer = Observer(observation or {"mode": "state"})
-    actor, critic = make_net(observer, 1, hidden), make_net(observer, 1, hidden, 1)
+    actor = make_net(observer, 1, hidden, network=network)
+    critic = make_net(observer, 1, hidden, 1)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=actor_lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=critic_lr)

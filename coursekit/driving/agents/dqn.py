@@ -48,13 +48,17 @@ STEERING = (-0.7, -0.3, 0.0, 0.3, 0.7)
 STATE_SCALE = [0.3, 2.0, 10.0, 10.0, 10.0, 10.0]
 
 
-def make_net(observer: Observer, outputs: int, hidden=(64, 64), extra_inputs: int = 0):
+def make_net(observer: Observer, outputs: int, hidden=(64, 64), extra_inputs: int = 0,
+             network: dict | None = None):
     """A PilotNet for camera images, else an MLP (state observations scaled by STATE_SCALE,
-    rays by 1/30) with ``extra_inputs`` more inputs of scale 1 (a critic's action)."""
+    rays by 1/30) with ``extra_inputs`` more inputs of scale 1 (a critic's action).
+    network: optional PilotNet settings for a camera (``channels``, ``hidden``), e.g.
+    ``{"channels": [8, 16, 16, 16], "hidden": [64]}`` for a thinner, faster CNN."""
     spec = observer.spec
     if spec["mode"] == "camera" and extra_inputs == 0:
         h, w = observer.shape
-        return PilotNet(height=h, width=w, frames=observer.frames, outputs=outputs)
+        return PilotNet(height=h, width=w, frames=observer.frames, outputs=outputs,
+                        **(network or {}))
     d = int(np.prod(observer.shape)) * observer.frames
     if spec["mode"] == "state" and observer.shape == (6,):
         scale = STATE_SCALE * observer.frames
@@ -88,16 +92,18 @@ def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STE
               hidden=(64, 64), gamma: float = 0.98, lr: float = 1e-3, batch_size: int = 128,
               buffer_size: int = 100_000, learn_start: int = 200, target_every: int = 250,
               epsilon=None, episode_steps: int = 1000, tracks=None, seed: int = 0,
-              progress: bool = False, log_every: int = 100, checkpoint=None) -> Policy:
+              progress: bool = False, log_every: int = 100, checkpoint=None,
+              network: dict | None = None) -> Policy:
     """Train a DQN driver for ``steps`` loop steps of ``n_cars`` cars (see the module
     docstring); epsilon: a schedule of the step (default Linear(1, 0.05) over the first
-    half). Returns the greedy Policy ("q" head); its record: per ``log_every`` steps the
+    half). network: PilotNet settings for a camera observation (see :func:`make_net`).
+    Returns the greedy Policy ("q" head); its record: per ``log_every`` steps the
     loss, epsilon and the mean distance of the episodes that ended."""
     check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, gamma=gamma, lr=lr)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     observer = Observer(observation or {"mode": "state"})
-    net = make_net(observer, len(actions), hidden)
+    net = make_net(observer, len(actions), hidden, network=network)
     target_net = copy.deepcopy(net)
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     epsilon = as_schedule(epsilon) if epsilon is not None else Linear(1.0, 0.05, steps // 2)
