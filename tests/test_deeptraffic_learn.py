@@ -416,3 +416,14 @@ def test_ragged_weights_are_a_net_file_error(tmp_path):
     torch.save(data, tmp_path / "ragged.pt")
     with pytest.raises(NetFileError, match="not arrays of numbers"):
         load_agent(tmp_path / "ragged.pt")
+
+
+def test_the_shipped_instructor_net_loads_as_its_config():
+    from pathlib import Path
+
+    from coursekit.deeptraffic.brain import instructor_config
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "instructor_net.pt"
+    agent = load_agent(path, config=instructor_config())
+    assert agent.record["best_validation"] >= 72.0
+    assert evaluate(agent, runs=20, frames=1000, mode="fast").score > 60

@@ -233,10 +233,11 @@ def default_config(**changes) -> TrainingConfig:
 def instructor_config(**changes) -> TrainingConfig:
     """The instructor's net: a wide view, two layers of 128, gamma 0.98, modern options.
 
-    Trained with ``train(instructor_config(), seed=0, faithful=False, keep_best=100000)``
-    (``benchmarks/train_instructor_net.py``): 800,000 decisions on 64 roads, about 17 minutes
-    of a loaded 2-core laptop CPU; it scores 72.11 mph in fast mode and 71.32 mph in exact mode
-    (the leaderboard's best was 76.6). Compare the default network's 65-66 mph.
+    Trained with ``train(instructor_config(), seed=s, faithful=False, keep_best=100000)``
+    (``benchmarks/train_instructor_net.py``): 800,000 decisions on 64 roads, 17 to 20 minutes
+    of a 2-core laptop CPU shared with other jobs. Seeds 0, 1, 2 score 72.11, 72.10, 72.14 mph in
+    fast mode; seed 0 scores 71.32 in exact mode (the leaderboard's best was 76.6). The net of
+    seed 1 is ``benchmarks/instructor_net.pt``. Compare the default network's 65-66 mph.
     """
     settings = {
         "lanes_side": 3, "patches_ahead": 40, "patches_behind": 10,
