@@ -4,6 +4,11 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/bench_driving_agents.py            # about 10 minutes
     .venv/bin/python benchmarks/bench_driving_agents.py --quick    # a smoke test, ~1 minute
+    .venv/bin/python benchmarks/bench_driving_agents.py --camera-rl  # + DQN from the camera
+
+``--camera-rl`` adds DQN and DDPG trained from the camera image (uint8 32 x 64, the default
+PilotNet-style CNN of ``networks``; settings below): about 6 to 10 more minutes on 2 shared
+cores (a CNN update costs far more than the state MLP's), so it is off by default.
 
 Each method trains on the 16 training tracks (seed 0) and drives, from the start line, one
 car on each of the 8 held-out tracks (seeds 1_000_000..) and the 3 hand-made lecture tracks
@@ -23,7 +28,14 @@ Settings (the lab's longer settings):
 * DAgger: the plain cloning data and net, then 4 iterations of 16 cars x 150 learner steps
   labelled by the expert (beta = 0.5^i), 2 epochs on the aggregate each;
 * DQN (state obs): 16 cars, 4000 steps; REINFORCE (state): 32 cars x 200 steps, 80
-  updates; DDPG (state): 16 cars, 4000 steps.
+  updates; DDPG (state): 16 cars, 4000 steps;
+* DQN (camera), with ``--camera-rl``: ``train_dqn(observation={"mode": "camera"})``, 16
+  cars, 3000 steps (epsilon 1 -> 0.05 over the first 1500), otherwise the defaults;
+* DDPG (camera), with ``--camera-rl``: ``train_ddpg(observation={"mode": "camera"},
+  actor_lr=1e-4)``, 16 cars, 4000 steps: a PilotNet actor and the default critic (an MLP
+  of the pixels and the command). At the default actor_lr = 1e-3 the actor's tanh saturates
+  within ~300 updates (pre-tanh outputs of 15 to 40: full lock on every image, no gradient
+  left) and the cars leave the road after ~5 m for the rest of the run.
 """
 
 from __future__ import annotations
@@ -56,7 +68,7 @@ LAPS = 2
 OUT = Path(__file__).with_name("results_driving_agents.md")
 
 
-def methods(quick: bool):
+def methods(quick: bool, camera_rl: bool = False):
     k = 4 if quick else 1  # the quick run divides every budget by about 4
 
     def plain():
@@ -75,6 +87,12 @@ def methods(quick: bool):
         data = make_dataset(demos, side_cameras=False, flip=False)
         return dagger(data, iterations=4, steps=150 // k, epochs=2, first_epochs=4, seed=0)
 
+    camera_rows = {
+        "DQN from the camera (5 steering values)": ("camera", lambda: train_dqn(
+            steps=3000 // k, observation={"mode": "camera"}, seed=0)),
+        "DDPG from the camera": ("camera", lambda: train_ddpg(
+            steps=4000 // k, observation={"mode": "camera"}, actor_lr=1e-4, seed=0)),
+    } if camera_rl else {}
     return {
         "cloning (plain)": ("camera", plain),
         "cloning + tricks": ("camera", tricks),
@@ -82,7 +100,7 @@ def methods(quick: bool):
         "DQN (5 steering values)": ("state", lambda: train_dqn(steps=4000 // k, seed=0)),
         "REINFORCE (Gaussian)": ("state", lambda: train_reinforce(iterations=80 // k, seed=0)),
         "DDPG": ("state", lambda: train_ddpg(steps=4000 // k, seed=0)),
-    }
+    } | camera_rows
 
 
 def row(name, obs, seconds, metrics, n_heldout):
@@ -98,6 +116,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small budgets, a smoke test")
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--camera-rl", action="store_true",
+                        help="also train the reinforcement learners from the camera (slower)")
     args = parser.parse_args(argv)
     heldout = heldout_tracks(8)
     tracks = heldout + [named_track(n) for n in ("oval", "figure8", "hairpins")]
@@ -107,7 +127,7 @@ def main(argv=None):
     lines = [row("expert (pure pursuit)", "state", 0.0,
                  evaluate("expert", tracks, max_laps=LAPS, max_steps=4000), len(heldout))]
     print("\n".join(header + lines), flush=True)
-    for name, (obs, train) in methods(args.quick).items():
+    for name, (obs, train) in methods(args.quick, args.camera_rl).items():
         start = time.perf_counter()
         policy = train()
         seconds = time.perf_counter() - start
