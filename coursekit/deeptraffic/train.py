@@ -20,7 +20,6 @@ the next.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import difflib
 import io
@@ -31,10 +30,9 @@ import types
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm.auto import tqdm
 
-from coursekit.deeptraffic.agent import Agent
+from coursekit.deeptraffic.agent import Agent, one_thread
 from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import FRAMES_PER_DECISION
 from coursekit.deeptraffic.decisions import DecisionSim
@@ -50,17 +48,6 @@ def training_run_frames(train_iterations: int) -> int:
     ``floor(iterations * 30 / 100000) + 1`` runs."""
     runs = train_iterations * FRAMES_PER_DECISION // 100000 + 1
     return math.ceil(FRAMES_PER_DECISION * train_iterations / runs)
-
-
-@contextlib.contextmanager
-def _one_thread():
-    """Small nets train fastest on one thread (and the result does not depend on the CPU)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 VALIDATION_SEED = 10**6  # validation roads are seeded 10**6 + k: never the evaluation's 1..500
@@ -142,7 +129,7 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     window_reward, window_mph, window_n, next_log = 0.0, 0.0, 0, log_every
     next_save = checkpoint_every or math.inf
     next_check, best = keep_best or math.inf, (-math.inf, None)
-    with _one_thread():
+    with one_thread():  # small nets train fastest on one thread
         try:
             obs = new_episode()
             actions = brain.forward(obs.reshape(roads * n_agents, -1))
