@@ -8,8 +8,9 @@ It trains ``coursekit.deeptraffic.brain.instructor_config()`` with the modern op
 (``faithful=False``), keeping the net that scores best on validation roads of its own every
 100,000 decisions (never the evaluation's roads), saves it, and prints its 500 x 2000 score
 in fast and in exact mode. Measured on a 2-core machine shared with other jobs: 1020 to 1230 s
-of training; seeds 0, 1, 2 score 72.11, 72.10, 72.14 mph fast; seed 0 71.32 mph exact. The net
-of seed 1 (best validation score, 73.2) is ``benchmarks/instructor_net.pt``.
+of training; seeds 0, 1, 2 score 72.11, 72.10, 72.14 mph fast; seeds 0 and 1 score 71.32 and
+72.05 mph exact. The net of seed 1 (best validation score, 73.2) is
+``benchmarks/instructor_net.pt``.
 """
 
 from __future__ import annotations

@@ -236,8 +236,9 @@ def instructor_config(**changes) -> TrainingConfig:
     Trained with ``train(instructor_config(), seed=s, faithful=False, keep_best=100000)``
     (``benchmarks/train_instructor_net.py``): 800,000 decisions on 64 roads, 17 to 20 minutes
     of a 2-core laptop CPU shared with other jobs. Seeds 0, 1, 2 score 72.11, 72.10, 72.14 mph in
-    fast mode; seed 0 scores 71.32 in exact mode (the leaderboard's best was 76.6). The net of
-    seed 1 is ``benchmarks/instructor_net.pt``. Compare the default network's 65-66 mph.
+    fast mode; in exact mode seed 0 scores 71.32 and seed 1 72.05 (the leaderboard's best was
+    76.6). The net of seed 1 is ``benchmarks/instructor_net.pt``. Compare the default network's
+    65-66 mph.
     """
     settings = {
         "lanes_side": 3, "patches_ahead": 40, "patches_behind": 10,
