@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 try:
     import coursekit  # noqa: F401
 except ImportError:  # run from a checkout without an installed package
@@ -39,20 +41,19 @@ except ImportError:  # run from a checkout without an installed package
 
 from coursekit.deeptraffic import default_config, evaluate, train
 
-ORIGINAL_TRAIN, ORIGINAL_EVAL, ORIGINAL_SCORE = 375.0, 245.0, 66.0
+ORIGINAL_TRAIN, ORIGINAL_EVAL, ORIGINAL_SCORE = 375.0, 245.0, "66-67"
 
 
 def decisions_per_second(decisions: int, n_roads: int, faithful: bool) -> float:
-    """Decisions/s once learning runs: time a run of warm-up + decisions, minus the warm-up."""
-    warm = 600  # past start_learn_threshold (500): every later decision learns
+    """Decisions/s once learning runs: from the training record's clock, between the first
+    record point past the warm-up and the last one (wall time)."""
+    warm = 640  # past start_learn_threshold (500): every later decision learns
     changes = {} if faithful else {"optimizer": "adam", "updates_per_step": 2}
-    seconds = []
-    for total in (warm, warm + decisions):
-        config = default_config(train_iterations=total, n_roads=n_roads, **changes)
-        start = time.process_time()
-        train(config, seed=0, faithful=faithful, progress=False)
-        seconds.append(time.process_time() - start)
-    return decisions / max(1e-9, seconds[1] - seconds[0])
+    config = default_config(train_iterations=warm + decisions, n_roads=n_roads, **changes)
+    record = train(config, seed=0, faithful=faithful, progress=False, log_every=64).record
+    decided, seconds = np.asarray(record["decisions"]), np.asarray(record["seconds"])
+    first = int(np.searchsorted(decided, warm))
+    return (decided[-1] - decided[first]) / (seconds[-1] - seconds[first])
 
 
 def main(argv=None) -> int:
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     decisions = 300 if args.quick else args.decisions
 
-    print("Training speed, the course's default network (CPU time):")
+    print("Training speed, the course's default network (wall time):")
     for label, roads, faithful in [("faithful, 1 road (the original's loop)", 1, True),
                                    ("faithful, 32 roads", 32, True),
                                    ("batched (Adam, 2 updates per step), 64 roads", 64, False)]:
@@ -86,8 +87,11 @@ def main(argv=None) -> int:
               f"score {result.score:.2f} mph")
     original = ORIGINAL_TRAIN + ORIGINAL_EVAL
     median_total = statistics.median(totals)
+    if args.quick:
+        print("  (quick mode: not the original's work, so no comparison)")
+        return 0
     print(f"  median score {statistics.median(scores):.2f} mph (the original: about "
-          f"{ORIGINAL_SCORE:.0f}); median time {median_total:.1f} s against the original's "
+          f"{ORIGINAL_SCORE}); median time {median_total:.1f} s against the original's "
           f"about {original:.0f} s: {original / median_total:.1f}x (target 20x)")
     return 0
 
