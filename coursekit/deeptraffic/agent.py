@@ -26,7 +26,6 @@ input, temporal_window, layer_defs) are the config's.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import pickle
 from pathlib import Path
@@ -35,6 +34,7 @@ import numpy as np
 import torch
 
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
+from coursekit.threads import torch_threads
 
 __all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "agent_from_data", "load_agent"]
 
@@ -43,21 +43,6 @@ VERSION = 1
 MAX_FILE_BYTES = 64 * 2**20  # a DeepTraffic net is kilobytes; refuse absurd files early
 # Settings that change what the network computes; the others only change how it was trained.
 NET_SETTINGS = ("lanes_side", "patches_ahead", "patches_behind", "temporal_window", "layer_defs")
-
-
-@contextlib.contextmanager
-def one_thread():
-    """Run torch on one thread: small nets are fastest so, and several processes evaluating at
-    once (a leaderboard's workers) do not fight over the cores."""
-    before = torch.get_num_threads()
-    if before == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 class NetFileError(ValueError):
@@ -89,7 +74,7 @@ class Agent:
         if x.ndim != 2 or x.shape[1] != self.config.network_size:
             raise ValueError(f"net inputs must have shape (n, {self.config.network_size}), "
                              f"got {tuple(x.shape)}")
-        with torch.no_grad(), one_thread():
+        with torch.no_grad(), torch_threads(1):  # small nets: one thread is fastest
             return self.net(x).numpy()
 
     def __call__(self, inputs) -> np.ndarray:

@@ -32,10 +32,11 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
-from coursekit.deeptraffic.agent import Agent, one_thread
+from coursekit.deeptraffic.agent import Agent
 from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import FRAMES_PER_DECISION
 from coursekit.deeptraffic.decisions import DecisionSim
+from coursekit.threads import torch_threads
 
 __all__ = ["LearningCurve", "config_from_file", "plot_record", "train", "training_run_frames",
            "validate"]
@@ -129,7 +130,7 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     window_reward, window_mph, window_n, next_log = 0.0, 0.0, 0, log_every
     next_save = checkpoint_every or math.inf
     next_check, best = keep_best or math.inf, (-math.inf, None)
-    with one_thread():  # small nets train fastest on one thread
+    with torch_threads(1):  # small nets train fastest on one thread
         try:
             obs = new_episode()
             actions = brain.forward(obs.reshape(roads * n_agents, -1))

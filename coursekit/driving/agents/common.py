@@ -29,7 +29,6 @@ Conventions
 
 from __future__ import annotations
 
-import contextlib
 import time
 from pathlib import Path
 
@@ -39,6 +38,7 @@ from torch import nn
 
 from coursekit.driving.agents.networks import build_network, network_config
 from coursekit.driving.camera import make_observation
+from coursekit.threads import torch_threads
 
 __all__ = ["HEADS", "Observer", "Policy", "ReplayBuffer", "evaluate_policy", "load_policy",
            "plot_record", "policy_from_data", "torch_threads"]
@@ -248,17 +248,6 @@ class ReplayBuffer:
 
 
 # --- training helpers ------------------------------------------------------------------------
-@contextlib.contextmanager
-def torch_threads(n: int = 1):
-    """Use ``n`` torch threads inside the block (small nets: more threads only cost)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
 class Stopwatch:
     """Seconds since it was made (wall time)."""
 
