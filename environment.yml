@@ -7,6 +7,7 @@ channels:
 dependencies:
   - python>=3.10
   - numpy
+  - scipy
   - matplotlib
   - pytorch::pytorch
   - pytorch::cpuonly

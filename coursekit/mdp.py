@@ -20,6 +20,7 @@ Conventions used everywhere in coursekit
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -178,8 +179,9 @@ class TabularMDP:
             raise ValueError(
                 f"bad transition row: action {a} in state {s} sums to {row_sums[a, s]:.6g}; {kind}"
             )
-        # Expected reward R[s, a] = sum_k p_k r_k.
-        self.R = np.einsum("ask,ask->sa", self.transitions.probs, rewards)
+        # Expected reward R[s, a] = sum_k p_k r_k, stored column-major (a transposed (A, S)
+        # array) so that the backup R + gamma * (P @ V).T reads both operands in memory order.
+        self.R = np.einsum("ask,ask->as", self.transitions.probs, rewards).T
         self._dense_P = None
 
     @property
@@ -344,43 +346,46 @@ def value_iteration(
 ) -> PlanningResult:
     """Value iteration, AIMA Figure 17.4 / Sutton & Barto section 4.4.
 
-    Repeats the Bellman optimality backup ``V <- max_a [R + gamma P V]`` over all states at once
-    until the largest change in a sweep is below ``tol``. Starts from ``V0`` (default zeros).
+    AIMA's pseudo-code, with the loop over states done by one vectorised backup::
 
-    With ``gamma = 1`` this converges only on *proper* MDPs (every optimal policy reaches a
-    terminal). When some states can collect reward forever without ever reaching a terminal
-    (for example a positive step reward), the values grow without bound; this is detected and
-    raised as :class:`NotConvergingError` instead of looping forever.
+        repeat
+            U <- U';  delta <- 0
+            for each state s:  U'[s] <- max_a sum_s' P(s' | s, a) [R(s, a, s') + gamma U[s']]
+            delta <- max_s |U'[s] - U[s]|
+        until delta < tol
+
+    Two differences from the figure, both on purpose. The stopping rule is ``delta < tol``, an
+    absolute bound on the last change, rather than AIMA's ``delta < eps (1 - gamma) / gamma``,
+    which is zero (never met) for the undiscounted worlds of the course. And with ``gamma = 1``
+    value iteration converges only on *proper* MDPs (every optimal policy reaches a terminal):
+    when some states can collect reward forever (say a positive step reward) the values grow
+    without bound, so every 1000 sweeps this is checked and raised as
+    :class:`NotConvergingError` instead of looping until ``max_iter``.
     """
     gamma = _check_gamma(gamma)
     V = np.zeros(mdp.n_states) if V0 is None else np.array(V0, dtype=np.float64)
-    history = [V.copy()] if keep_history else []
-    V_checkpoint = V.copy()
-    R_T = np.ascontiguousarray(mdp.R.T)  # (A, S), the layout of P @ V: no strided copies
-    for it in range(1, max_iter + 1):
-        Q_T = mdp.transitions @ V  # the backup of q_values, transposed for speed
-        Q_T *= gamma
-        Q_T += R_T
-        V_new = Q_T.max(axis=0)
+    history = [V] if keep_history else []
+    V_checkpoint = V
+    for sweep in range(1, max_iter + 1):
+        V_new = bellman_backup(mdp, V, gamma)
         delta = np.abs(V_new - V).max()
         V = V_new
         if keep_history:
-            history.append(V.copy())
+            history.append(V)
         if delta < tol:
             break
-        if gamma == 1.0 and it % 1000 == 0:  # a cheap check, rarely needed
-            Q = Q_T.T
-            message = _divergence_message(mdp, V, V_checkpoint, it)
+        if gamma == 1.0 and sweep % 1000 == 0:
+            message = _divergence_message(mdp, V, V_checkpoint, sweep)
             if message:
                 raise NotConvergingError(message)
-            V_checkpoint = V.copy()
+            V_checkpoint = V
     else:
         raise NotConvergingError(
             f"value iteration did not converge in {max_iter} sweeps (last change {delta:.3g} > "
             f"tol {tol:g}); with gamma = 1 some values may be infinite: try gamma < 1"
         )
     Q = q_values(mdp, V, gamma)
-    return PlanningResult(V=V, Q=Q, policy=greedy_policy(Q), iterations=it,
+    return PlanningResult(V=V, Q=Q, policy=greedy_policy(Q), iterations=sweep,
                           history=np.array(history) if keep_history else history)
 
 
@@ -415,7 +420,10 @@ def policy_evaluation(
     ``policy`` is (S,) actions or (S, A) probabilities.
 
     * ``method="exact"`` solves the linear system ``(I - gamma P_pi) V = R_pi`` (AIMA eq. 17.10
-      in matrix form). With ``gamma = 1`` the policy must reach a terminal from every state.
+      in matrix form), with ``P_pi`` built sparse from the successor lists: a dense solve for
+      small worlds, a sparse LU (SciPy) beyond ``DENSE_LIMIT`` entries, so that a 100x100 grid
+      needs megabytes, not the gigabytes of a dense ``P``. With ``gamma = 1`` the policy must
+      reach a terminal from every state.
     * ``method="iterative"`` applies ``V <- R_pi + gamma P_pi V`` (S&B eq. 4.5): exactly
       ``sweeps`` times if given, otherwise until the change is below ``tol``.
     """
@@ -435,19 +443,43 @@ def policy_evaluation(
         return V
     if method != "exact":
         raise ValueError(f"method must be 'exact' or 'iterative', got {method!r}")
-    P = mdp.transitions.toarray()  # (A, S, S)
-    P_pi = np.einsum("sa,ast->st", pi, P)
-    A_mat = np.eye(mdp.n_states) - gamma * P_pi
-    try:
-        V = np.linalg.solve(A_mat, R_pi)
-    except np.linalg.LinAlgError:
-        V = None
-    if V is None or not np.isfinite(V).all() or np.linalg.cond(A_mat) > 1e12:
+    from scipy import sparse  # imported here: SciPy takes longer to import than the rest
+    from scipy.sparse import linalg as sparse_linalg
+
+    S = mdp.n_states
+    P_pi = _policy_transitions(mdp, pi)  # (S, S) sparse, never the dense (A, S, S) tensor
+    I_minus_gamma_P = sparse.identity(S, format="csc") - gamma * P_pi
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sparse_linalg.MatrixRankWarning)
+        if S * S <= DENSE_LIMIT:
+            dense = I_minus_gamma_P.toarray()
+            try:
+                V = np.linalg.solve(dense, R_pi)
+            except np.linalg.LinAlgError:
+                V = None
+            singular = V is None or np.linalg.cond(dense) > 1e12
+        else:  # beyond the dense limit a sparse LU keeps the cost near-linear in S
+            V = sparse_linalg.spsolve(I_minus_gamma_P.tocsc(), R_pi)
+            singular = not np.isfinite(V).all() or not np.allclose(
+                I_minus_gamma_P @ V, R_pi, rtol=1e-8, atol=1e-8 * max(1.0, np.abs(R_pi).max()))
+    if singular or not np.isfinite(V).all():
         raise NotConvergingError(
             "the policy's values are not finite: with gamma = 1, some states never reach a "
             "terminal state under this policy. Use gamma < 1 or a policy that always terminates."
         )
     return V
+
+
+def _policy_transitions(mdp: TabularMDP, pi: np.ndarray):
+    """``P_pi[s, s2] = sum_a pi(a | s) P[a, s, s2]`` as a sparse (S, S) matrix (SciPy CSC)."""
+    nxt, p = mdp.transitions.next_states, mdp.transitions.probs  # (A, S, K)
+    from scipy import sparse
+
+    S = mdp.n_states
+    weight = pi.T[:, :, None] * p  # (A, S, K)
+    rows = np.broadcast_to(np.arange(S)[None, :, None], nxt.shape)
+    live = (nxt < S) & (weight != 0)  # successor S means "the episode ends": no value follows
+    return sparse.csc_matrix((weight[live], (rows[live], nxt[live])), shape=(S, S))
 
 
 def _proper_policy(mdp: TabularMDP) -> np.ndarray:

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from coursekit.gridworld import discount_grid, frozen_lake, robot_in_a_room
+from coursekit.gridworld import discount_grid, frozen_lake, random_gridworld, robot_in_a_room
 from coursekit.mdp import (
-    NotConvergingError, TabularMDP, greedy_policy, policy_evaluation, policy_iteration,
+    DENSE_LIMIT, NotConvergingError, TabularMDP, greedy_policy, policy_evaluation, policy_iteration,
     q_values, step_reward_regimes, value_iteration,
 )
 
@@ -89,6 +89,27 @@ def test_policy_evaluation_of_a_policy_that_never_ends():
     with pytest.raises(NotConvergingError, match="never reach a terminal"):
         policy_evaluation(world, always_left, gamma=1.0)
     assert np.isfinite(policy_evaluation(world, always_left, gamma=0.9)).all()
+
+
+def test_exact_policy_evaluation_of_a_large_world_is_sparse():
+    """A 100x100 grid: a dense P would be 4 x 10^4 x 10^4 floats (about 3 GB); the sparse solve
+    must agree with iterative evaluation and stay far below that in memory."""
+    import tracemalloc
+
+    world = random_gridworld(0, (100, 100), wall_fraction=0.1, step_reward=-0.04, noise=0.2)
+    assert world.n_actions * world.n_states ** 2 > DENSE_LIMIT
+    policy = value_iteration(world, gamma=0.99, tol=1e-10, keep_history=False).policy
+    tracemalloc.start()
+    V = policy_evaluation(world, policy, gamma=0.99)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 100e6, f"exact policy evaluation used {peak / 1e6:.0f} MB"
+    V_it = policy_evaluation(world, policy, gamma=0.99, method="iterative", tol=1e-12)
+    np.testing.assert_allclose(V, V_it, atol=1e-8)
+    open_grid = random_gridworld(1, (70, 70), n_terminals=1, wall_fraction=0.0, noise=0.0)
+    always_left = np.full(open_grid.n_states, 3)  # ends bumping into the left wall forever
+    with pytest.raises(NotConvergingError, match="never reach a terminal"):
+        policy_evaluation(open_grid, always_left, gamma=1.0)
 
 
 def test_positive_step_reward_without_discount_raises():
