@@ -27,6 +27,7 @@ trusted.
 
 from __future__ import annotations
 
+import base64
 import copy
 import math
 import sys
@@ -50,8 +51,24 @@ class EncodeError(TypeError):
     """A value cannot be turned into plain data."""
 
 
+#: The most numbers an answer may hold in all (an honest Lab 3 net of 1024-512 hidden units has
+#: 1.6 million weights).
+MAX_NUMBERS = 20_000_000
+
+
+def _net_types() -> dict[type, str]:
+    """The classes of trained nets that may cross as data, by identity (never by name)."""
+    from coursekit.deeptraffic.agent import Agent
+    from coursekit.driving.agents.common import Policy
+
+    return {Agent: "__deeptraffic_agent__", Policy: "__driving_policy__"}
+
+
 def encode(value: Any, _depth: int = 0) -> Any:
-    """Turn a value into JSON-able plain data; refuse anything else with a clear message."""
+    """Turn a value into JSON-able plain data; refuse anything else with a clear message.
+
+    Arrays travel as their raw bytes (base64), so a net of a million weights is a few MB.
+    """
     from coursekit.gridworld import GridWorld
 
     if _depth > 20:
@@ -68,10 +85,11 @@ def encode(value: Any, _depth: int = 0) -> Any:
     if isinstance(value, np.ndarray):
         if value.dtype.kind not in "biuf":
             raise EncodeError(f"an array of dtype {value.dtype}; expected numbers")
-        if value.size > 5_000_000:
-            raise EncodeError(f"an array of {value.size} numbers, too large")
-        flat = [encode(v) for v in value.ravel().tolist()]
-        return {"__ndarray__": flat, "dtype": value.dtype.str, "shape": list(value.shape)}
+        if value.size > MAX_NUMBERS:
+            raise EncodeError(f"an array of {value.size} numbers, more than {MAX_NUMBERS}")
+        data = np.ascontiguousarray(value, dtype=value.dtype.newbyteorder("<"))
+        return {"__ndarray__": base64.b64encode(data.tobytes()).decode("ascii"),
+                "dtype": data.dtype.str, "shape": list(value.shape)}
     if isinstance(value, (list, tuple)):
         items = [encode(v, _depth + 1) for v in value]
         return items if isinstance(value, list) else {"__tuple__": items}
@@ -84,31 +102,47 @@ def encode(value: Any, _depth: int = 0) -> Any:
             "layout": value.layout, "step_reward": value.step_reward, "noise": value.noise,
             "terminals": value.terminal_rewards, "exit_action": value.exit_action,
         }}
-    if f"{type(value).__module__}.{type(value).__qualname__}" == "coursekit.deeptraffic.agent.Agent":
-        # a trained DeepTraffic net travels as its config and weights: data, never code
-        return {"__deeptraffic_agent__": encode(value.to_data(), _depth + 1)}
-    if f"{type(value).__module__}.{type(value).__qualname__}" == \
-            "coursekit.driving.agents.common.Policy":
-        # a trained driving policy travels as its configs and weights: data, never code
-        return {"__driving_policy__": encode(value.to_data(), _depth + 1)}
+    marker = _net_types().get(type(value))
+    if marker is not None:
+        # a trained net travels as its config and weights: data, never code
+        return {marker: encode(type(value).to_data(value), _depth + 1)}
     raise EncodeError(f"a {type(value).__module__}.{type(value).__qualname__} object")
 
 
-def decode(data: Any) -> Any:
-    """The inverse of :func:`encode`."""
+def _decode_array(data: dict) -> np.ndarray:
+    dtype = np.dtype(str(data["dtype"]))
+    shape = data["shape"]
+    if dtype.kind not in "biuf" or not isinstance(shape, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise ValueError("an array must have a numeric dtype and a shape of whole numbers")
+    size = math.prod(shape)
+    if size > MAX_NUMBERS:
+        raise ValueError(f"an array of {size} numbers, more than {MAX_NUMBERS}")
+    raw = data["__ndarray__"]
+    if not isinstance(raw, str) or len(raw) > 4 * (size * dtype.itemsize + 2) // 3 + 4:
+        raise ValueError(f"the array's data does not fit its shape {tuple(shape)}")
+    buffer = base64.b64decode(raw, validate=True)
+    if len(buffer) != size * dtype.itemsize:
+        raise ValueError(f"the array's data does not fit its shape {tuple(shape)}")
+    return np.frombuffer(buffer, dtype=dtype).reshape(shape).copy()
+
+
+def decode(data: Any, _depth: int = 0) -> Any:
+    """The inverse of :func:`encode`; sizes are checked before anything is allocated."""
+    if _depth > 40:
+        raise ValueError("the value is nested too deeply")
     if isinstance(data, list):
-        return [decode(v) for v in data]
+        return [decode(v, _depth + 1) for v in data]
     if not isinstance(data, dict):
         return data
     if "__ndarray__" in data:
-        flat = [decode(v) for v in data["__ndarray__"]]
-        return np.array(flat, dtype=np.dtype(data["dtype"])).reshape(data["shape"])
+        return _decode_array(data)
     if "__float__" in data:
         return float(data["__float__"])
     if "__tuple__" in data:
-        return tuple(decode(v) for v in data["__tuple__"])
+        return tuple(decode(v, _depth + 1) for v in data["__tuple__"])
     if "__dict__" in data:
-        return {k: decode(v) for k, v in data["__dict__"].items()}
+        return {k: decode(v, _depth + 1) for k, v in data["__dict__"].items()}
     if "__gridworld__" in data:
         from coursekit.gridworld import GridWorld
 
@@ -116,11 +150,11 @@ def decode(data: Any) -> Any:
     if "__deeptraffic_agent__" in data:
         from coursekit.deeptraffic.agent import agent_from_data
 
-        return agent_from_data(decode(data["__deeptraffic_agent__"]))
+        return agent_from_data(decode(data["__deeptraffic_agent__"], _depth + 1))
     if "__driving_policy__" in data:
         from coursekit.driving.agents.common import policy_from_data
 
-        return policy_from_data(decode(data["__driving_policy__"]))
+        return policy_from_data(decode(data["__driving_policy__"], _depth + 1))
     raise ValueError(f"not plain data: {sorted(data)}")
 
 

@@ -239,4 +239,4 @@ lab.question("q8", name="answer_bridge_discount", points=1, kind="value",
              title="Bridge grid: cross the bridge with noise 0.2 by changing only the discount")(
     _bridge_discount_only)
 
-__all__ = ["lab", "check", "follow_policy", "NOT_POSSIBLE", "random_gridworld"]
+__all__ = ["check", "follow_policy", "NOT_POSSIBLE", "random_gridworld"]
