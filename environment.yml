@@ -19,6 +19,7 @@ dependencies:
   - ipykernel
   - gymnasium
   - tqdm
+  - scikit-learn
   - pytest
   - pytest-xdist
   - ruff
