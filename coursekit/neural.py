@@ -23,6 +23,7 @@ network is a tuple of parameters ``(W1, b1, W2, b2)``.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,7 +90,7 @@ def init_network(sizes, seed: int = 0):
     does, from ``np.random.default_rng(seed)``."""
     rng = np.random.default_rng(seed)
     params = []
-    for n_in, n_out in zip(sizes[:-1], sizes[1:]):
+    for n_in, n_out in itertools.pairwise(sizes):
         params += [rng.standard_normal((n_out, n_in)), rng.standard_normal(n_out)]
     return tuple(params)
 

@@ -148,7 +148,7 @@ def _():
 
 # -- q7: training on real digits, judged by outcome ---------------------------------------------
 #: The net must classify at least this fraction of the held-out digits right. Nielsen's settings
-#: (30 epochs, minibatches of 10, eta 3) give 0.93-0.96 on them (tests/test_lab0.py, seeds 0-4).
+#: (30 epochs, minibatches of 10, eta 3) give 0.96-0.98 on them (seeds 0-4; tests/test_lab0.py).
 ACCURACY_AT_LEAST = 0.90
 SHAPES = ((15, 64), (15,), (10, 15), (10,))
 
@@ -172,17 +172,17 @@ def _trained_judge(case, expected, got):
         params.append(p.astype(np.float64))
     _, _, X_test, labels_test = digits()
     score = neural.accuracy(tuple(params), X_test, labels_test)
-    if score < ACCURACY_AT_LEAST:
+    if score < expected:
         return (f"the trained network classifies {100 * score:.1f}% of the {len(X_test)} "
-                f"held-out test digits right; it should reach {100 * ACCURACY_AT_LEAST:.0f}%")
+                f"held-out test digits right; it should reach {100 * expected:.0f}%")
     return None
 
 
 @lab.question("q7", name="train_network", points=2, forbid=FORBID, judge=_trained_judge,
               partial=True, title="Minibatch SGD on handwritten digits (Nielsen eq. 20-21)")
 def q7(X_train, labels_train, epochs, batch_size, eta, seed):
-    """The reference is a judge's yardstick only: the judge measures the student's network."""
-    return None
+    """The reference is the accuracy the student's network must reach on the test digits."""
+    return ACCURACY_AT_LEAST
 
 
 @q7.public_cases
