@@ -1,0 +1,136 @@
+"""Lab 0 and coursekit.neural: the gates on their truth tables, backpropagation against finite
+differences and torch autograd, training on the real digits, and the grading of the lab
+(the blank lab scores 0, the solution full marks)."""
+
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+import torch
+
+from coursekit import neural
+from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.labs.lab0 import ACCURACY_AT_LEAST, TRUTH_TABLE, check, digits, lab
+from coursekit.notebooks import make_student_notebook, read_lab
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLUTION = ROOT / "solutions" / "lab0_neural_networks.ipynb"
+
+
+def test_nand_perceptron_and_half_adder_truth_tables():
+    assert [neural.nand(a, b) for a, b in TRUTH_TABLE] == [1, 1, 1, 0]
+    assert [neural.half_adder(a, b) for a, b in TRUTH_TABLE] == [(0, 0), (1, 0), (1, 0), (0, 1)]
+    x = np.array(TRUTH_TABLE)
+    assert neural.nand(x[:, 0], x[:, 1]).tolist() == [1, 1, 1, 0]  # a batch at once
+    assert neural.perceptron([1.0, 1.0], -2.0, [1.0, 1.0]) == 0  # on the line: does not fire
+
+
+def test_sigmoid_is_stable_and_smooth():
+    z = np.array([-800.0, -1.0, 0.0, 1.0, 800.0])
+    s = neural.sigmoid(z)
+    assert np.isfinite(s).all() and s[0] == 0.0 and s[-1] == 1.0 and s[2] == 0.5
+    np.testing.assert_allclose(neural.sigmoid(z[1:4]), 1 / (1 + np.exp(-z[1:4])), rtol=1e-15)
+    h = 1e-6
+    np.testing.assert_allclose(neural.sigmoid_prime(z[1:4]),
+                               (neural.sigmoid(z[1:4] + h) - neural.sigmoid(z[1:4] - h)) / (2 * h),
+                               atol=1e-9)
+
+
+def _finite_differences(params, X, Y, h=1e-6):
+    grads = []
+    for i, p in enumerate(params):
+        g = np.zeros_like(p)
+        for index in np.ndindex(p.shape):
+            plus, minus = [q.copy() for q in params], [q.copy() for q in params]
+            plus[i][index] += h
+            minus[i][index] -= h
+            g[index] = (neural.quadratic_cost(plus, X, Y) -
+                        neural.quadratic_cost(minus, X, Y)) / (2 * h)
+        grads.append(g)
+    return grads
+
+
+@pytest.mark.parametrize("sizes", [(64, 15, 10), (3, 4, 5, 2)])
+def test_backprop_equals_finite_differences_and_torch_autograd(sizes):
+    X_train, labels, _, _ = digits()
+    rng = np.random.default_rng(1)
+    params = neural.init_network(sizes, seed=1)
+    X = X_train[:10] if sizes[0] == 64 else rng.random((6, sizes[0]))
+    Y = neural.one_hot(labels[:10] if sizes[0] == 64 else rng.integers(sizes[-1], size=6),
+                       sizes[-1])
+    grads = neural.backprop(params, X, Y)
+    assert [g.shape for g in grads] == [p.shape for p in params]
+    fd = _finite_differences(params, X, Y)
+    assert max(np.abs(g - f).max() for g, f in zip(grads, fd)) < 1e-6
+    tensors = [torch.tensor(p, requires_grad=True) for p in params]
+    a = torch.tensor(X)
+    for W, b in zip(tensors[::2], tensors[1::2]):
+        a = torch.sigmoid(a @ W.T + b)
+    (0.5 * ((a - torch.tensor(Y)) ** 2).sum() / len(X)).backward()
+    assert max(np.abs(t.grad.numpy() - g).max() for t, g in zip(tensors, grads)) < 1e-12
+
+
+def test_sgd_learns_the_digits_over_seeds():
+    """Nielsen's settings on the 8x8 digits: 96-98 % measured for seeds 0-4; the lab asks 90."""
+    X_train, labels_train, X_test, labels_test = digits()
+    assert (len(X_train), len(X_test)) == (1300, 497) and X_train.max() <= 1.0
+    scores = []
+    for seed in (0, 1, 2):
+        run = neural.sgd(neural.init_network((64, 15, 10), seed), X_train,
+                         neural.one_hot(labels_train), 30, 10, 3.0, seed=seed,
+                         test=(X_test, labels_test))
+        assert run.costs[-1] < run.costs[0]
+        scores.append(run.test_accuracy[-1])
+    assert min(scores) >= 0.95 > ACCURACY_AT_LEAST, scores
+
+
+def test_checks_reject_wrong_answers():
+    assert not check("q1", lambda w, b, x: int(np.dot(w, x) + b >= 0), quiet=True)  # fires on 0
+    assert "expected a bit" in str(check("q1", lambda w, b, x: True, quiet=True))
+    assert not check("q2", lambda x1, x2: int(not (x1 or x2)), quiet=True)  # NOR
+    report = check("q3", lambda x1, x2: (x1 | x2, x1 & x2), quiet=True)  # OR for the sum
+    assert not report and "sum: expected 0, got 1" in str(report)
+    assert not check("q4", np.tanh, quiet=True)
+
+    def no_sigma_prime(W1, b1, W2, b2, X, Y):  # BP1 without sigma'(z^L)
+        grads = list(neural.backprop((W1, b1, W2, b2), X, Y))
+        a = neural.feedforward((W1, b1, W2, b2), X)
+        grads[3] = (a - Y).mean(axis=0)
+        return tuple(grads)
+
+    assert not check("q6", no_sigma_prime, quiet=True)
+    untrained = lab["q7"].judge_answer(lab["q7"].cases()[0], neural.init_network((64, 15, 10)))
+    assert not untrained.passed and "should reach 90%" in untrained.message
+    assert "shape (15, 64)" in lab["q7"].judge_answer(
+        lab["q7"].cases()[0], neural.init_network((64, 10, 10))).message
+
+
+def test_hidden_cases_are_there_and_of_the_same_kinds():
+    _, graded = load_lab(str(SOLUTION))
+    rng = np.random.default_rng(7)
+    for qid, q in graded.questions.items():
+        public, every = q.cases(), q.cases(rng)
+        assert len(every) > len(public), qid
+        kinds = {tuple(type(a).__name__ for a in c.args) for c in every}
+        assert kinds == {tuple(type(a).__name__ for a in c.args) for c in public} or \
+            qid == "q1", (qid, kinds)  # q1's bias is a float or numpy float
+
+
+def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
+    submissions = tmp_path / "submissions"
+    submissions.mkdir()
+    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
+    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
+    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
+                    options=GradeOptions(timeout=180), progress=False)
+    by_name = {Path(r["file"]).stem: r for r in records}
+    solution, blank = by_name["solution"], by_name["blank"]
+    assert solution["status"] == "graded", solution["notes"]
+    assert solution["total"] == solution["max"] == lab.max_points == 12
+    for qid, q in solution["questions"].items():
+        assert q["points"] == q["max"], (qid, q)
+        assert q["hidden_passed"] == q["hidden_total"] > 0, (qid, q)
+    assert blank["status"] == "graded" and blank["total"] == 0
+    for qid, q in blank["questions"].items():
+        assert q["note"] == "not implemented yet", (qid, q)
