@@ -37,6 +37,7 @@ __all__ = [
     "ACTIONS", "ARROWS", "UP", "RIGHT", "DOWN", "LEFT",
     "GridWorld", "GridWorldEnv",
     "random_gridworld", "robot_in_a_room", "bridge_grid", "discount_grid", "cliff_grid", "cliff_walking", "frozen_lake",
+    "dyna_maze",
 ]
 
 UP, RIGHT, DOWN, LEFT = 0, 1, 2, 3
@@ -307,6 +308,13 @@ def frozen_lake(map_name: str = "4x4", slippery: bool = True) -> GridWorld:
     rows = [row.replace("F", ".") for row in _FROZEN_LAKES[map_name]]
     return GridWorld(rows, step_reward=0.0, noise=2 / 3 if slippery else 0.0,
                      terminals={"H": 0.0, "G": 1.0}, exit_action=False)
+
+
+def dyna_maze(step_reward: float = 0.0, noise: float = 0.0) -> GridWorld:
+    """The maze of Sutton & Barto (2nd ed.) Example 8.1 (Figure 8.2): 6x9 cells, 7 walls, start
+    ``S`` on the left, goal ``G`` top right (its exit pays 1); use gamma 0.95. V*(S) = 0.95^14 (14 moves to G, then its exit)."""
+    return GridWorld([".......#G", "..#....#.", "S.#....#.", "..#......", ".....#...",
+                      "........."], step_reward=step_reward, noise=noise, terminals={"G": 1.0})
 
 
 def random_gridworld(rng: np.random.Generator | int, shape=(4, 5), wall_fraction: float = 0.15,

@@ -434,3 +434,119 @@ lab.question("q9", name="answer_alpha", points=1, kind="value",
 
 __all__ = ["FORBID", "HAND_EXAMPLE", "check", "cliff_path_kind", "corridor", "corridor_experiment",
            "greedy_path", "lab", "random_experience", "replay_rms_errors"]
+
+
+# ==================================================================================================
+# Part 2: from the table to a network (deep Q-learning on the grid world)
+# ==================================================================================================
+from coursekit import dqn  # part 2's own import, kept with its questions
+
+#: Part 2's answers must not call coursekit's DQN either.
+DQN_FORBID = FORBID + ["coursekit.dqn.dqn"]
+
+
+# -- q10: the TD targets of a minibatch ------------------------------------------------------------
+@lab.question("q10", name="dqn_targets", points=2, forbid=DQN_FORBID, atol=1e-9,
+              title="The TD targets of a minibatch (Mnih et al. 2015, Algorithm 1)")
+def q10(rewards, next_q, terminated, gamma):
+    return tabular.td_target(np.asarray(rewards, dtype=np.float64),
+                             np.asarray(next_q, dtype=np.float64).max(axis=1), gamma,
+                             np.asarray(terminated, dtype=bool))
+
+
+@q10.public_cases
+def _():
+    rng = np.random.default_rng(10)
+    next_q = np.array([[0.0, 1.0, 0.5, -1.0], [2.0, 0.0, 0.0, 0.0], [0.3, 0.2, 0.1, 0.0]])
+    return [
+        Case(np.array([-0.04, 1.0, -0.04]), next_q, np.array([False, True, False]), 0.9,
+             description="three transitions, the second ends its episode: targets "
+                         "[-0.04 + 0.9 * 1, 1, -0.04 + 0.9 * 0.3] = [0.86, 1, 0.23]"),
+        Case(np.zeros(2), np.ones((2, 4)), np.array([True, True]), 0.99,
+             description="every step ends its episode: the targets are the rewards"),
+        Case(np.round(rng.normal(size=32), 2), rng.normal(size=(32, 4)), rng.random(32) < 0.2,
+             0.95, description="a random minibatch of 32"),
+    ]
+
+
+# -- q11: a DQN on the grid world, judged by outcome --------------------------------------------------
+#: The Q-values of the trained network: max |V_net - V*| within this over the non-terminal
+#: states, and its greedy policy optimal from every state (margins: tests/test_lab2.py).
+DQN_VALUE_TOL = 0.1
+
+
+def _dqn_learns_q_star(case, Q_star, got):
+    world, gamma = case.args[0], case.args[2]
+    Q = np.asarray(got) if isinstance(got, np.ndarray) else None
+    S, A = world.n_states, world.n_actions
+    if Q is None or Q.shape != (S, A) or Q.dtype.kind not in "iuf":
+        return (f"expected the network's Q-values as an array of shape ({S}, {A}) "
+                f"(q_table(net, features)), got {type(got).__name__}"
+                + (f" of shape {Q.shape}" if Q is not None else ""))
+    if not np.isfinite(Q).all():
+        return "the Q-values contain NaN or infinite values"
+    V_star, V_net = Q_star.max(axis=1), Q.astype(np.float64).max(axis=1)
+    # Non-terminal states: a terminal's exit is tried rarely once exploration has decayed.
+    worst = int(np.argmax(np.where(world.terminal, 0.0, np.abs(V_net - V_star))))
+    if abs(V_net[worst] - V_star[worst]) > DQN_VALUE_TOL:
+        row, col = world.cell(worst)
+        return (f"at state {worst} (row {row}, col {col}) the network says max_a Q = "
+                f"{V_net[worst]:.3f}, value iteration's V* = {V_star[worst]:.3f}: further apart "
+                f"than {DQN_VALUE_TOL:g}")
+    V_pi = mdp.policy_evaluation(world, np.argmax(Q, axis=1), gamma)
+    loss = np.where(world.terminal, 0.0, V_star - V_pi)
+    if loss.max() > 1e-6:
+        s = int(np.argmax(loss))
+        row, col = world.cell(s)
+        return (f"the greedy policy of your network is not optimal: from state {s} (row {row}, "
+                f"col {col}) it is worth {V_pi[s]:.4f}, an optimal policy {V_star[s]:.4f}")
+    return None
+
+
+@lab.question("q11", name="train_dqn", points=3, forbid=DQN_FORBID, judge=_dqn_learns_q_star,
+              title="A deep Q-network on the grid world")
+def q11(world, steps, gamma, seed):
+    """The reference is what the network should learn: Q* by value iteration."""
+    return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).Q
+
+
+@q11.public_cases
+def _():
+    return [Case(robot_in_a_room(noise=0.0), 3000, 0.9, 0,
+                 description="4x3 world without noise, 3000 steps, gamma 0.9, seed 0: "
+                             f"max |V_net - V*| within {DQN_VALUE_TOL:g}, greedy policy optimal")]
+
+
+# -- q12: what the two devices do ----------------------------------------------------------------
+#: The experiment of the notebook's table: coursekit.dqn.dqn on the 4x3 world without noise.
+ABLATION = {"steps": 3000, "gamma": 0.9, "seeds": (0, 1, 2, 3, 4)}
+
+
+@functools.lru_cache(maxsize=4)
+def ablation_errors(replay: bool = True, target_network: bool = True) -> np.ndarray:
+    """max |V_net - V*| over the 4x3 states (no noise) for each seed of ``ABLATION``, DQN with
+    or without replay and the target network (otherwise the notebook's settings)."""
+    world, gamma = robot_in_a_room(noise=0.0), ABLATION["gamma"]
+    V_star = mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).V
+    return np.array([np.abs(dqn.dqn(world, ABLATION["steps"], gamma, replay=replay,
+                                    target_network=target_network, seed=seed).Q.max(axis=1)
+                            - V_star).max() for seed in ABLATION["seeds"]])
+
+
+def _ablation_judge(answer):
+    key, message = _choice(answer, ["replay", "target_network"])
+    if message:
+        return message
+    errors = {"replay": ablation_errors(replay=False).mean(),
+              "target_network": ablation_errors(target_network=False).mean()}
+    worst = max(errors, key=errors.get)
+    return None if key == worst else (
+        f"look at the table again: without replay max |V_net - V*| is {errors['replay']:.2f} "
+        f"on average, without the target network {errors['target_network']:.2f}")
+
+
+lab.question("q12", name="answer_most_needed", points=1, kind="value",
+             title="Which device does the 4x3 world need most: replay or the target network?")(
+    _ablation_judge)
+
+__all__ += ["ABLATION", "DQN_FORBID", "DQN_VALUE_TOL", "ablation_errors"]
