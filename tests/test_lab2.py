@@ -192,7 +192,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     by_name = {Path(r["file"]).stem: r for r in records}
     solution, blank = by_name["solution"], by_name["blank"]
     assert solution["status"] == "graded", solution["notes"]
-    assert solution["total"] == solution["max"] == lab.max_points == 15
+    assert solution["total"] == solution["max"] == lab.max_points == 15 + 6  # part 2 (deep Q-learning): 6
     for qid, q in solution["questions"].items():
         assert q["points"] == q["max"], (qid, q)
         assert q["hidden_passed"] == q["hidden_total"]
@@ -204,3 +204,65 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
             assert all("not answered yet" in c["message"] for c in q["public"]), (qid, q)
     feedback = (tmp_path / "out" / "feedback" / "blank.md").read_text()
     assert "not implemented yet" in feedback
+
+
+# -- Part 2: deep Q-learning on the grid world ----------------------------------------------------
+def dqn_targets(rewards, next_q, terminated, gamma):  # a student's, written independently
+    return np.array([r if t else r + gamma * max(row) for r, row, t in
+                     zip(rewards, next_q, terminated)])
+
+
+def test_dqn_targets_pass_public_and_hidden_cases(all_cases):
+    assert len(all_cases["q10"]) > len(lab["q10"].cases())
+    assert set(_passes("q10", dqn_targets, all_cases["q10"])) == {"passed"}
+    assert lab["q10"].reference(*lab["q10"].cases()[0].args).tolist() == \
+        pytest.approx([0.86, 1.0, 0.23], abs=1e-12)
+    bootstraps_at_the_end = lambda r, q, t, g: dqn_targets(r, q, np.zeros_like(t), g)
+    assert not check("q10", bootstraps_at_the_end, quiet=True)
+
+
+def test_dqn_judge_accepts_q_star_and_rejects_a_wrong_network(all_cases):
+    from coursekit import mdp
+    from coursekit.labs.lab2 import DQN_VALUE_TOL
+
+    case = lab["q11"].cases()[0]
+    world, _, gamma, _ = case.args
+    Q_star = mdp.value_iteration(world, gamma).Q
+    assert lab["q11"].judge_answer(case, Q_star + DQN_VALUE_TOL / 2).passed
+    assert "further apart than 0.1" in lab["q11"].judge_answer(case, Q_star + 0.2).message
+    wrong = Q_star.copy()
+    wrong[world.start] = wrong[world.start][::-1]  # same value, the wrong way from the start
+    assert "not optimal from the start" in lab["q11"].judge_answer(case, wrong).message
+    assert "shape (11, 4)" in lab["q11"].judge_answer(case, Q_star[:5]).message
+    assert len(all_cases["q11"]) == 2
+
+
+def test_coursekit_dqn_learns_the_4x3_world_and_the_ablations_hurt():
+    """The notebook's table, seeds 0-4 (measured: with both devices max |V_net - V*| 0.004-0.07,
+    without replay 0.45-1.3; see the notebook). Margins, not the exact numbers: torch's results
+    differ a little between CPUs."""
+    from coursekit.labs.lab2 import ablation_errors
+
+    both, no_replay = ablation_errors(), ablation_errors(replay=False)
+    no_target = ablation_errors(target_network=False)
+    assert both.max() < 0.15 and both.mean() < 0.06, both
+    assert no_replay.min() > 0.3 and no_replay.mean() > 3 * no_target.mean(), no_replay
+    assert no_target.mean() > both.mean(), (no_target, both)
+    assert lab["q12"].reference("replay") is None
+    assert "without replay" in lab["q12"].reference("target_network")
+    assert "expected one of" in lab["q12"].reference("both")
+
+
+def test_dqn_reuses_the_replay_buffer_and_features():
+    from coursekit.dqn import ReplayBuffer, one_hot_features, row_col_features
+
+    buffer = ReplayBuffer(3)
+    for i in range(5):
+        buffer.add(i, i % 4, float(i), i + 1, i == 4)
+    assert len(buffer) == 3 and sorted(buffer.states.tolist()) == [2, 3, 4]
+    assert buffer.latest(2)[0].tolist() == [3, 4] and buffer.latest(1)[4].tolist() == [True]
+    world = robot_in_a_room()
+    assert one_hot_features(world).shape == (11, 11)
+    rc = row_col_features(world)
+    assert rc.shape == (11, 2) and rc.min() == 0 and rc.max() == 1
+    assert rc[world.start].tolist() == [1.0, 0.0]

@@ -470,12 +470,17 @@ def _():
 
 
 # -- q11: a DQN on the grid world, judged by outcome --------------------------------------------------
-#: The Q-values of the trained network: max |V_net - V*| within this over the non-terminal
-#: states, and its greedy policy optimal from every state (margins: tests/test_lab2.py).
+#: From the start state: max_a Q(start, a) within this of V*(start), and the greedy policy
+#: optimal. (The values of cells off the optimal path settle later. Trained as the notebook says
+#: for 4000 steps, the solution passed for seeds 0-14 and step rewards 0, -0.04, -0.1; with 3000
+#: steps it failed once in 45.)
 DQN_VALUE_TOL = 0.1
 
 
 def _dqn_learns_q_star(case, Q_star, got):
+    """``None`` if the network's Q-values ``got`` (S, A) show that deep Q-learning has worked:
+    at the start state the learnt value is within ``DQN_VALUE_TOL`` of V* and the greedy
+    policy's true value equals V*."""
     world, gamma = case.args[0], case.args[2]
     Q = np.asarray(got) if isinstance(got, np.ndarray) else None
     S, A = world.n_states, world.n_actions
@@ -485,21 +490,16 @@ def _dqn_learns_q_star(case, Q_star, got):
                 + (f" of shape {Q.shape}" if Q is not None else ""))
     if not np.isfinite(Q).all():
         return "the Q-values contain NaN or infinite values"
-    V_star, V_net = Q_star.max(axis=1), Q.astype(np.float64).max(axis=1)
-    # Non-terminal states: a terminal's exit is tried rarely once exploration has decayed.
-    worst = int(np.argmax(np.where(world.terminal, 0.0, np.abs(V_net - V_star))))
-    if abs(V_net[worst] - V_star[worst]) > DQN_VALUE_TOL:
-        row, col = world.cell(worst)
-        return (f"at state {worst} (row {row}, col {col}) the network says max_a Q = "
-                f"{V_net[worst]:.3f}, value iteration's V* = {V_star[worst]:.3f}: further apart "
-                f"than {DQN_VALUE_TOL:g}")
+    s0, V_star = world.start, Q_star.max(axis=1)
+    learnt = float(Q[s0].max())
+    if abs(learnt - V_star[s0]) > DQN_VALUE_TOL:
+        return (f"your network says the start state is worth max_a Q(start, a) = {learnt:.3f}, "
+                f"value iteration's V*(start) = {V_star[s0]:.3f}: further apart than "
+                f"{DQN_VALUE_TOL:g}")
     V_pi = mdp.policy_evaluation(world, np.argmax(Q, axis=1), gamma)
-    loss = np.where(world.terminal, 0.0, V_star - V_pi)
-    if loss.max() > 1e-6:
-        s = int(np.argmax(loss))
-        row, col = world.cell(s)
-        return (f"the greedy policy of your network is not optimal: from state {s} (row {row}, "
-                f"col {col}) it is worth {V_pi[s]:.4f}, an optimal policy {V_star[s]:.4f}")
+    if V_star[s0] - V_pi[s0] > 1e-6:
+        return (f"the greedy policy of your network is not optimal from the start: it is worth "
+                f"{V_pi[s0]:.4f} there, an optimal policy {V_star[s0]:.4f}")
     return None
 
 
@@ -512,9 +512,10 @@ def q11(world, steps, gamma, seed):
 
 @q11.public_cases
 def _():
-    return [Case(robot_in_a_room(noise=0.0), 3000, 0.9, 0,
-                 description="4x3 world without noise, 3000 steps, gamma 0.9, seed 0: "
-                             f"max |V_net - V*| within {DQN_VALUE_TOL:g}, greedy policy optimal")]
+    return [Case(robot_in_a_room(noise=0.0), 4000, 0.9, 0,
+                 description="4x3 world without noise, 4000 steps, gamma 0.9, seed 0: "
+                             f"V(start) within {DQN_VALUE_TOL:g} of V*, greedy policy optimal "
+                             "from the start")]
 
 
 # -- q12: what the two devices do ----------------------------------------------------------------
