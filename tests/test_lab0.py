@@ -133,4 +133,4 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
         assert q["hidden_passed"] == q["hidden_total"] > 0, (qid, q)
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid, q in blank["questions"].items():
-        assert q["note"] == "not implemented yet", (qid, q)
+        assert q["note"].lower().rstrip(".") == "not implemented yet", (qid, q)

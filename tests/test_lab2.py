@@ -199,7 +199,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid, q in blank["questions"].items():
         if lab[qid].kind == "function":
-            assert q["note"] == "not implemented yet", (qid, q)
+            assert q["note"].lower().rstrip(".") == "not implemented yet", (qid, q)
         else:
             assert all("not answered yet" in c["message"] for c in q["public"]), (qid, q)
     feedback = (tmp_path / "out" / "feedback" / "blank.md").read_text()

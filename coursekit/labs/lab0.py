@@ -194,4 +194,4 @@ def _():
                              "test digits right")]
 
 
-__all__ = ["ACCURACY_AT_LEAST", "FORBID", "TRUTH_TABLE", "check", "digits", "lab"]
+__all__ = ["ACCURACY_AT_LEAST", "FORBID", "TRUTH_TABLE", "check", "digits"]
