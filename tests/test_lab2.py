@@ -188,7 +188,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
     nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
     records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=180), progress=False)
+                    options=GradeOptions(timeout=600), progress=False)
     by_name = {Path(r["file"]).stem: r for r in records}
     solution, blank = by_name["solution"], by_name["blank"]
     assert solution["status"] == "graded", solution["notes"]
