@@ -134,3 +134,17 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid, q in blank["questions"].items():
         assert q["note"].lower().rstrip(".") == "not implemented yet", (qid, q)
+
+
+def test_perceptron_explorer_names_the_gate_it_draws():
+    import matplotlib.pyplot as plt
+
+    from coursekit import widgets
+
+    for (w1, w2, b), gate in [((-2.0, -2.0, 3.0), "NAND"), ((1.0, 1.0, -1.5), "AND"),
+                              ((1.0, 1.0, -0.5), "OR"), ((1.0, 0.0, -0.5), "")]:
+        fig = widgets.perceptron_figure(w1, w2, b)
+        title = fig.axes[1].get_title()
+        assert title.endswith(f": {gate}") if gate else title == "truth table", title
+        plt.close(fig)
+    assert widgets.perceptron_explorer().png.startswith(b"\x89PNG")
