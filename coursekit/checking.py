@@ -75,6 +75,9 @@ def encode(value: Any, _depth: int = 0) -> Any:
         raise EncodeError("the value is nested too deeply")
     if value is None or isinstance(value, (bool, str)):
         return value
+    if isinstance(value, np.integer) and _depth == 0:
+        # an answer that is a numpy integer stays one, so a check can ask for a Python int
+        return {"__npint__": int(value), "dtype": value.dtype.str}
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         return int(value)
     if isinstance(value, (float, np.floating)):
@@ -137,6 +140,11 @@ def decode(data: Any, _depth: int = 0) -> Any:
         return data
     if "__ndarray__" in data:
         return _decode_array(data)
+    if "__npint__" in data:
+        dtype = np.dtype(str(data["dtype"]))
+        if dtype.kind not in "iu":
+            raise ValueError(f"not plain data: an integer of dtype {dtype}")
+        return dtype.type(int(data["__npint__"]))
     if "__float__" in data:
         return float(data["__float__"])
     if "__tuple__" in data:
@@ -254,16 +262,22 @@ class Question:
     message. ``forbid`` lists coursekit functions the answer must not call (dotted names).
     ``partial``: points in proportion to the cases passed, else all or nothing. ``cell``: the
     id of the answer cell, if not ``qid`` (two questions can judge the same answer).
+    ``uses``: the ids of earlier questions whose functions the answer calls (a failure they
+    cause is reported as theirs). ``expects``: what the answer should be, in words, for the
+    message when it is something else. ``untouched``: the answer must leave the arrays passed
+    to it as they were (it returns a new one).
     """
 
     def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
-                 partial=True, judge=None, where=None, title="", cell=None):
+                 partial=True, judge=None, where=None, title="", cell=None, uses=(),
+                 expects="numbers or numpy arrays", untouched=False):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
         self.id, self.name, self.points, self.reference = qid, name, float(points), reference
         self.kind, self.forbid, self.atol, self.partial = kind, list(forbid), atol, partial
         self.judge, self.where, self.title = judge, where, title
         self.cell = cell or qid
+        self.uses, self.expects, self.untouched = tuple(uses), expects, untouched
         self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
         self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
 
@@ -279,6 +293,19 @@ class Question:
             for make in self.hidden:
                 cases.extend(make(rng))
         return cases
+
+    def changed_message(self, changed: list[int]) -> str:
+        """The sentence for an answer that changed the arrays at these argument positions."""
+        import inspect
+
+        try:
+            names = list(inspect.signature(self.reference).parameters)
+        except (TypeError, ValueError):
+            names = []
+        which = ", ".join(names[i] if i < len(names) else f"argument {i + 1}" for i in changed)
+        return (f"{self.name} changed the array passed to it ({which}), the caller's own: work "
+                f"on a copy ({names[changed[0]] if changed[0] < len(names) else 'x'} = "
+                f"{names[changed[0]] if changed[0] < len(names) else 'x'}.copy()) and return it")
 
     def judge_answer(self, case: Case, got) -> Outcome:
         """Compare a (decoded, plain-data) answer with the reference, in the grader's process."""
@@ -339,6 +366,25 @@ class Lab:
     def max_points(self) -> float:
         return sum(q.points for q in self.questions.values())
 
+    def dependency_note(self, qid: str, failing: set[str]) -> str:
+        """For the grader: a sentence naming the questions ``qid`` uses that failed checks of
+        their own (``failing``), or "" if none did."""
+        bad = [self[d] for d in self[qid].uses if d in failing]
+        if not bad:
+            return ""
+        names = " and ".join(f"{d.name} ({d.id})" for d in bad)
+        verb = "fails" if len(bad) == 1 else "fail"
+        return (f"this question uses {names}, which {verb} checks of {'its' if len(bad) == 1 else 'their'} "
+                f"own: fix {'it' if len(bad) == 1 else 'them'} first; the failures here may come "
+                f"from {'it' if len(bad) == 1 else 'them'}")
+
+    def not_answered_message(self, qid: str, problem: str) -> str:
+        """A sentence for an answer that could not be sent as data (``problem``: what it is)."""
+        q = self[qid]
+        if q.kind == "value":
+            return f"{q.name} is {problem}: expected {q.expects}"
+        return f"{q.name} returned {problem}; expected {q.expects}"
+
     # -- students ------------------------------------------------------------------------------
     def check(self, qid: str, answer=_MISSING_ARG, *, quiet: bool = False) -> CheckReport:
         """Run the public checks of question ``qid`` on ``answer`` and print what happened.
@@ -351,9 +397,14 @@ class Lab:
         q = self[qid]
         if answer is _MISSING_ARG:
             answer = sys._getframe(1).f_globals.get(q.name, _MISSING)
+        namespace = sys._getframe(1).f_globals
         outcomes = []
         for case in q.cases():
-            outcomes.append(_run_public_case(q, case, answer))
+            with _recording(self, q, namespace) as recorders:
+                outcome = _run_public_case(q, case, answer)
+            if not outcome.passed:
+                outcome = _blame_dependency(recorders, outcome)
+            outcomes.append(outcome)
             if outcomes[-1].message.startswith("not implemented"):
                 break
         report = CheckReport(q, outcomes)
@@ -406,6 +457,97 @@ def student_traceback(exc: BaseException) -> str:
     return f"{text}{type(exc).__name__}: {exc}".strip()
 
 
+def changed_arguments(before: tuple, after: tuple) -> list[int]:
+    """The positions of the numpy arrays in ``after`` that differ from their copies ``before``."""
+    return [i for i, (b, a) in enumerate(zip(before, after)) if isinstance(b, np.ndarray) and
+            not (isinstance(a, np.ndarray) and a.shape == b.shape and
+                 np.array_equal(a, b, equal_nan=b.dtype.kind == "f"))]
+
+
+_MAX_RECORDED = 2000  # calls of a dependency recorded per case, judged when the case fails
+
+
+class _Recorder:
+    """Stands in for a student's function of an earlier question while a case runs, and
+    records its calls (as plain data) and whether it raised."""
+
+    def __init__(self, question: Question, fn):
+        self.question, self.fn = question, fn
+        self.calls: list = []
+        self.error: BaseException | None = None
+
+    def __call__(self, *args, **kwargs):
+        record = len(self.calls) < _MAX_RECORDED
+        if record:
+            try:
+                data = Case(*args, **kwargs).to_data()
+            except (EncodeError, ValueError):
+                record = False
+        try:
+            result = self.fn(*args, **kwargs)
+        except BaseException as exc:  # noqa: BLE001 - re-raised; remembered to blame it
+            if self.error is None:
+                self.error = exc
+            raise
+        if record:
+            try:
+                self.calls.append((data, encode(result)))
+            except EncodeError as exc:
+                self.calls.append((data, exc))
+        return result
+
+
+class _recording:
+    """While a case of ``q`` runs, the functions of the questions it uses are recorders."""
+
+    def __init__(self, lab: Lab, q: Question, namespace: dict):
+        self.namespace = namespace
+        self.recorders = {}
+        for qid in q.uses:
+            dep = lab[qid]
+            fn = namespace.get(dep.name)
+            if callable(fn) and not isinstance(fn, _Recorder):
+                self.recorders[dep.name] = _Recorder(dep, fn)
+
+    def __enter__(self):
+        self.namespace.update(self.recorders)
+        return list(self.recorders.values())
+
+    def __exit__(self, *exc):
+        for name, recorder in self.recorders.items():
+            if self.namespace.get(name) is recorder:
+                self.namespace[name] = recorder.fn
+        return False
+
+
+def _blame_dependency(recorders: list[_Recorder], outcome: Outcome) -> Outcome:
+    """A failed case's outcome, with the blame on an earlier question if one of its functions
+    raised or returned a wrong result while the case ran."""
+    for r in recorders:
+        dep = r.question
+        who = f"{dep.name} ({dep.id})"
+        if isinstance(r.error, NotImplementedError):
+            return Outcome(False, f"not implemented yet: this uses {who}, which is not written "
+                           f"yet: write it first", outcome.description)
+        if r.error is not None:
+            return Outcome(False, f"{who} raised an error on this input, fix it first:\n"
+                           + student_traceback(r.error), outcome.description)
+        for data, result in r.calls:
+            if isinstance(result, EncodeError):
+                why = f"it returned {result}, expected {dep.expects}"
+            else:
+                try:
+                    verdict = dep.judge_answer(Case.from_data(data), decode(result))
+                except Exception:  # noqa: BLE001 - a call the reference cannot judge
+                    continue
+                if verdict.passed:
+                    continue
+                why = verdict.message
+            return Outcome(False, f"{who} is wrong on this input, fix it first ({why})",
+                           outcome.description)
+    return outcome
+
+
 def _run_public_case(q: Question, case: Case, answer) -> Outcome:
     if answer is _MISSING:
         return Outcome(False, f"{q.name} is not defined yet: run the cell that defines it",
@@ -419,14 +561,18 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
             if not callable(answer):
                 return Outcome(False, f"expected a function, got {type(answer).__name__}",
                                case.description)
-            got = answer(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
+            args = copy.deepcopy(case.args)
+            got = answer(*args, **copy.deepcopy(case.kwargs))
+            changed = changed_arguments(case.args, args) if q.untouched else []
+            if changed:
+                return Outcome(False, q.changed_message(changed), case.description)
         got = decode(encode(got))  # exactly what the grader will see
     except NotImplementedError:
         return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "
                        f"cell that defines {q.name} with your code", case.description)
     except EncodeError as exc:
-        return Outcome(False, f"{q.name} returned {exc}; expected numbers or numpy arrays",
-                       case.description)
+        what = f"{q.name} is {exc}:" if q.kind == "value" else f"{q.name} returned {exc};"
+        return Outcome(False, f"{what} expected {q.expects}", case.description)
     except Exception as exc:  # noqa: BLE001 - the student's error, reported not raised
         return Outcome(False, "your code raised an error:\n" + student_traceback(exc),
                        case.description)

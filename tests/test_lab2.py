@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from coursekit import tabular
+from coursekit.checking import decode, encode
 from coursekit.grading import GradeOptions, grade, load_lab
-from coursekit.gridworld import robot_in_a_room
+from coursekit.gridworld import GridWorldEnv, robot_in_a_room
 from coursekit.labs.lab2 import (
     HAND_EXAMPLE,
     check,
@@ -94,7 +95,8 @@ def test_wrong_answers_are_rejected(all_cases):
         return sarsa_update(Q, s, a, r, s2, 0, terminated, alpha, gamma)
 
     report = check("q2", no_terminal, quiet=True)
-    assert not report and "value at Q[0, 1]: expected -0.5, got 0.4" in str(report)
+    assert not report and "this step ended the episode (terminated=True): the target is r " \
+        "alone" in str(report)
     assert not check("q2", sarsa_as_q_learning, quiet=True)
     assert not check("q3", lambda Q, s, a, r, s2, a2, t, alpha, gamma:
                      q_learning_update(Q, s, a, r, s2, t, alpha, gamma), quiet=True)
@@ -128,10 +130,11 @@ def test_random_experience_is_reproducible():
 
 def test_training_judge_accepts_q_learning_and_rejects_others(all_cases):
     cases = all_cases["q5"]
-    assert len(cases) == 4
+    assert len(cases) == 8
     for case in cases:  # coursekit's own Q-learning: another random stream, the same outcome
         world, episodes, alpha, epsilon, gamma, seed = case.args
-        run = tabular.q_learning(world, episodes, alpha, epsilon, gamma, seed=seed, max_steps=1000)
+        run = tabular.q_learning(world, episodes, alpha, epsilon, gamma, seed=seed,
+                                 max_steps=case.kwargs.get("max_steps", 1000))
         assert lab["q5"].judge_answer(case, (run.Q, run.returns)).passed, case.description
     still, noisy = cases[0], cases[1]
     world, episodes, alpha, epsilon, gamma, seed = still.args
@@ -166,10 +169,10 @@ def test_cliff_paths():
 
 
 @pytest.mark.parametrize("qid, right, wrong, says", [
-    ("q6", ["sarsa", "SARSA"], ["q_learning", "Q-learning"], "SARSA collects"),
+    ("q6", ["sarsa", "SARSA"], ["q_learning", "Q-learning"], "not what the experiment shows"),
     ("q7", [("edge", "safe"), ["Edge", "SAFE"]], [("safe", "safe"), ("edge", "edge")],
      "not right for"),
-    ("q8a", ["a", "A"], ["b"], "of the runs go right"),
+    ("q8a", ["a", "A"], ["b"], "not what the experiment shows"),
     ("q8b", [0.6, 0.65], [0.0, 0.1, 1.0], "with epsilon ="),
     ("q9", [0.15, 0.12], [0.02, 1], "the RMS error after 300 episodes"),
 ])
@@ -180,6 +183,121 @@ def test_analysis_judges(qid, right, wrong, says):
     for answer in wrong:
         assert says in judge(answer), answer
     assert judge("hello") is not None and judge(None) is not None
+    for answer in right + wrong if qid in ("q6", "q8a") else []:  # never stating the answer
+        message = judge(answer) or ""
+        assert "%" not in message and "collects" not in message, message
+
+
+def train_q_learning(world, episodes, alpha, epsilon, gamma, seed, max_steps=1000,
+                     mistake=None):
+    """A student's Q-learning agent, with one of the mistakes the text warns about."""
+    rng = np.random.default_rng(seed)
+    env = GridWorldEnv(world)
+    Q = np.zeros((world.n_states, world.n_actions))
+    returns = np.zeros(episodes)
+    for episode in range(episodes - 1 if mistake == "one episode too few" else episodes):
+        if mistake == "re-seeded every episode":
+            s, _ = env.reset(seed=seed)
+        else:
+            s, _ = env.reset(seed=int(rng.integers(2**31)) if episode == 0 else None)
+        for t in range(max_steps):
+            a = epsilon_greedy(Q[s], epsilon, *rng.random(3))
+            s2, r, terminated, truncated, _ = env.step(a)
+            truncated = truncated or t == max_steps - 1
+            ends = terminated or truncated if mistake == "truncation as termination" else terminated
+            Q = q_learning_update(Q, s, a, r, s2, ends, alpha, gamma)
+            returns[episode] += r
+            s = s2
+            if terminated or truncated:
+                break
+    return Q, returns
+
+
+def _hidden_failures(qid, answer, cases):
+    """The kinds (descriptions) and messages of the hidden cases an answer fails."""
+    public = len(lab[qid].cases())
+    out = []
+    for case in cases[public:]:
+        outcome = lab[qid].judge_answer(case, decode(encode(answer(*case.args, **case.kwargs))))
+        if not outcome.passed:
+            out.append((case.description, outcome.message))
+    return out
+
+
+@pytest.mark.parametrize("mistake, says", [
+    ("one episode too few", "one episode too few"),
+    ("re-seeded every episode", "Seed it once"),
+    ("truncation as termination", "A truncated step still bootstraps"),
+])
+def test_training_mistakes_fail_public_and_hidden_checks(all_cases, mistake, says):
+    def answer(*args, **kwargs):
+        return train_q_learning(*args, **kwargs, mistake=mistake)
+
+    report = check("q5", answer, quiet=True)
+    assert not report and says in str(report), str(report)
+    assert check("q5", train_q_learning, quiet=True)
+    failed = _hidden_failures("q5", answer, all_cases["q5"])
+    assert failed and all(says in message for _, message in failed), failed
+
+
+def test_mistakes_in_the_updates_fail_with_what_went_wrong(all_cases):
+    def same_action(Q, s, a, r, s2, terminated, alpha, gamma):  # Q[s2, a], not max_a Q[s2, a]
+        Q = Q.copy()
+        Q[s, a] += alpha * ((r if terminated else r + gamma * Q[s2, a]) - Q[s, a])
+        return Q
+
+    def in_place(Q, s, a, r, s2, terminated, alpha, gamma):
+        Q[s, a] += alpha * ((r if terminated else r + gamma * Q[s2].max()) - Q[s, a])
+        return Q
+
+    def sarsa_in_place(Q, s, a, r, s2, a2, terminated, alpha, gamma):
+        Q[s, a] += alpha * ((r if terminated else r + gamma * Q[s2, a2]) - Q[s, a])
+        return Q
+
+    report = str(check("q2", same_action, quiet=True))
+    assert "the target used Q[s2, a] = Q[1, 0] = 1" in report, report
+    failed = _hidden_failures("q2", same_action, all_cases["q2"])
+    assert failed and {kind for kind, _ in failed} == \
+        {"a transition whose action is not the best one in s2"}, failed
+    for qid, answer in [("q2", in_place), ("q3", sarsa_in_place)]:
+        report = str(check(qid, answer, quiet=True))
+        assert "changed the array passed to it (Q), the caller's own: work on a copy " \
+               "(Q = Q.copy())" in report, report
+
+    def numpy_int(*args):
+        return np.int64(epsilon_greedy(*args))
+
+    report = str(check("q1", numpy_int, quiet=True))
+    assert "returned a numpy integer (numpy.int64" in report and "Python int" in report
+    assert _hidden_failures("q1", numpy_int, all_cases["q1"])
+
+
+def test_a_failure_caused_by_q2_is_blamed_on_q2():
+    def same_action(Q, s, a, r, s2, terminated, alpha, gamma):
+        Q = Q.copy()
+        Q[s, a] += alpha * ((r if terminated else r + gamma * Q[s2, a]) - Q[s, a])
+        return Q
+
+    def replay_q_learning(n_states, n_actions, experience, alpha, gamma):
+        Q = np.zeros((n_states, n_actions))
+        for s, a, r, s2, terminated in experience:  # the q2 the notebook defines, by name
+            Q = q_learning_update(Q, s, a, r, s2, terminated, alpha, gamma)
+        return Q
+
+    namespace = globals()
+    good = namespace["q_learning_update"]
+    assert check("q4", replay_q_learning, quiet=True)
+    namespace["q_learning_update"] = same_action  # the notebook's q2 cell, written wrong
+    try:
+        for qid, answer in [("q4", replay_q_learning), ("q5", train_q_learning)]:
+            report = check(qid, answer, quiet=True)
+            failed = [o.message for o in report.outcomes if not o.passed]
+            assert failed and all(m.startswith("q_learning_update (q2) is wrong on this input, "
+                                               "fix it first") for m in failed), (qid, failed)
+    finally:
+        namespace["q_learning_update"] = good
+    assert lab.dependency_note("q5", {"q2"}).startswith(
+        "this question uses q_learning_update (q2), which fails checks of its own: fix it first")
 
 
 def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
@@ -187,10 +305,32 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     submissions.mkdir()
     (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
     nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
+    mistakes = nbformat.read(SOLUTION, as_version=4)
+    for cell in mistakes.cells:  # the mistakes of the issue, as a student's notebook has them
+        cid = cell.metadata.get("coursekit", {}).get("id")
+        if cid == "q1":
+            cell.source = cell.source.replace("return int(best[int(u_tie * len(best))])",
+                                              "return best[int(u_tie * len(best))]")
+        elif cid == "q2":
+            cell.source = cell.source.replace("r + gamma * Q[s2].max()", "r + gamma * Q[s2, a]")
+        elif cid == "q3":
+            cell.source = cell.source.replace("Q = Q.copy()", "pass")
+    nbformat.write(mistakes, submissions / "mistakes.ipynb")
     records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
                     options=GradeOptions(timeout=600), progress=False)
     by_name = {Path(r["file"]).stem: r for r in records}
     solution, blank = by_name["solution"], by_name["blank"]
+    wrong = by_name["mistakes"]["questions"]
+    assert all("returned a numpy integer" in c["message"] for c in wrong["q1"]["public"]
+               if not c["passed"]) and wrong["q1"]["points"] < 2
+    assert "a transition whose action is not the best one in s2" in wrong["q2"]["hidden_failed"]
+    assert any("the target used Q[s2, a]" in c["message"] for c in wrong["q2"]["public"])
+    assert any("changed the array passed to it (Q)" in c["message"] for c in wrong["q3"]["public"])
+    for qid in ("q4", "q5"):
+        assert wrong[qid]["note"].startswith("this question uses "), wrong[qid]
+        assert "q_learning_update (q2)" in wrong[qid]["note"]
+    feedback = (tmp_path / "out" / "feedback" / "mistakes.md").read_text()
+    assert "failed: a transition whose action is not the best one in s2" in feedback
     assert solution["status"] == "graded", solution["notes"]
     assert solution["total"] == solution["max"] == lab.max_points == 15 + 6  # part 2 (deep Q-learning): 6
     for qid, q in solution["questions"].items():
@@ -203,7 +343,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
         else:
             assert all("not answered yet" in c["message"] for c in q["public"]), (qid, q)
     feedback = (tmp_path / "out" / "feedback" / "blank.md").read_text()
-    assert "not implemented yet" in feedback
+    assert "not implemented yet" in feedback.lower()
 
 
 # -- Part 2: deep Q-learning on the grid world ----------------------------------------------------

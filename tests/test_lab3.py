@@ -130,4 +130,4 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     assert questions["q8"]["points"] >= 1, questions["q8"]  # and 68 mph
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid in ANSWERS:
-        assert blank["questions"][qid]["note"] == "not implemented yet", qid
+        assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid

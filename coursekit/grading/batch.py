@@ -62,7 +62,9 @@ def _feedback(record: dict, lab) -> str:
             lines.append(f"- {mark}: {case['description'] or 'check'}" +
                          ("" if case["passed"] else f"\n\n  ```\n  {case['message']}\n  ```"))
         if q["hidden_total"]:
-            lines.append(f"- hidden checks: {q['hidden_passed']} of {q['hidden_total']} passed")
+            failed = q.get("hidden_failed") or []
+            lines.append(f"- hidden checks: {q['hidden_passed']} of {q['hidden_total']} passed" +
+                         "".join(f"\n  - failed: {kind or 'a hidden case'}" for kind in failed))
     return "\n".join(lines) + "\n"
 
 

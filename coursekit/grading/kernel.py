@@ -17,6 +17,7 @@ The worker (:mod:`coursekit.grading.worker`) runs these functions in the kernel 
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 import threading
@@ -220,7 +221,8 @@ def case(namespace: dict, request_json: str, nonce: str) -> None:
 def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
     from IPython.display import display
 
-    from coursekit.checking import Case, EncodeError, encode, student_traceback
+    from coursekit.checking import (Case, EncodeError, changed_arguments, encode,
+                                    student_traceback)
 
     request = json.loads(request_json)
     reply = {"nonce": nonce, "status": "ok"}
@@ -235,14 +237,19 @@ def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
                     raise TypeError(f"{name} is a {type(target).__name__}, not a function")
                 with _Pause():
                     case = Case.from_data(request["case"])
+                    before = copy.deepcopy(case.args) if request.get("untouched") else None
                 target = target(*case.args, **case.kwargs)
+                if before is not None:
+                    with _Pause():
+                        reply["changed"] = changed_arguments(before, case.args)
             with _Pause():
                 reply["result"] = encode(target)
     except NotImplementedError:
         reply.update(status="not implemented", message=f"{name} is not implemented yet.")
     except EncodeError as exc:
         reply.update(status="error", message=f"{name} returned {exc}, which the grader "
-                     "cannot read: return numbers, numpy arrays or the object the lab asks for.")
+                     "cannot read: return numbers, numpy arrays or the object the lab asks for.",
+                     what=str(exc)[:300])
     except BaseException as exc:  # noqa: BLE001 - SystemExit and KeyboardInterrupt too
         reply.update(status="error", message=student_traceback(exc)[-2000:])
     if not harness.intact():

@@ -49,6 +49,7 @@ class QuestionResult:
     public: list[dict] = field(default_factory=list)  # description, passed, message
     hidden_passed: int = 0
     hidden_total: int = 0
+    hidden_failed: list = field(default_factory=list)  # the kinds (descriptions) that failed
     note: str = ""
 
 
@@ -132,7 +133,7 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         public = q.cases()
         for i, case in enumerate(q.cases(rng)):
             requests.append({"question": qid, "name": q.name, "kind": q.kind,
-                             "case": case.to_data()})
+                             "case": case.to_data(), "untouched": q.untouched})
             cases.append((qid, case, i >= len(public)))
     guards = sorted({d for q in lab.questions.values() for d in q.forbid})
     started = time_now()
@@ -191,6 +192,9 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         elif reply is None:
             by_case[j] = Outcome(False, "This check was not run: the submission stopped "
                                  "before it.", case.description)
+        elif reply.get("status") != "ok" and isinstance(reply.get("what"), str):
+            by_case[j] = Outcome(False, lab.not_answered_message(qid, reply["what"][:300]),
+                                 case.description)
         elif reply.get("status") != "ok":
             message = str(reply.get("message", ""))
             by_case[j] = Outcome(False, message if reply.get("status") in ("timeout", "died")
@@ -199,6 +203,9 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
             called = _forbidden_for(q, reply["forbidden"])
             by_case[j] = Outcome(False, f"The answer calls coursekit's own {', '.join(called)}; "
                                  "this question asks you to write it yourself.", case.description)
+        elif isinstance(reply.get("changed"), list) and reply["changed"] and \
+                all(isinstance(i, int) and i >= 0 for i in reply["changed"]):
+            by_case[j] = Outcome(False, q.changed_message(reply["changed"]), case.description)
         elif needs_child(reply.get("result")):
             in_child.setdefault(int(reply["index"]), []).append(j)
         else:
@@ -252,9 +259,16 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
             if hidden:
                 res.hidden_total += 1
                 res.hidden_passed += outcome.passed
+                if not outcome.passed and outcome.description not in res.hidden_failed:
+                    res.hidden_failed.append(outcome.description)
             else:
                 res.public.append({"description": outcome.description, "passed": outcome.passed,
                                    "message": outcome.message[:1000]})
+    failing = {qid for qid, got in outcomes.items() if any(not o.passed for o, _ in got)}
+    for qid, res in results.items():
+        blame = lab.dependency_note(qid, failing) if qid in failing else ""
+        if blame and not res.note:
+            res.note = blame
     record["questions"] = {k: asdict(v) for k, v in results.items()}
     record["total"] = round(sum(r.points for r in results.values()), 4)
     record["status"] = status

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from coursekit import mdp
-from coursekit.checking import Case, Lab
+from coursekit.checking import Case, Lab, compare
 from coursekit.gridworld import (
     _DELTAS, bridge_grid, discount_grid, frozen_lake, random_gridworld, robot_in_a_room,
 )
@@ -56,7 +56,7 @@ def _():
 
 # -- q2: value iteration ---------------------------------------------------------------------------
 @lab.question("q2", name="value_iteration", points=3, forbid=PLANNING, atol=1e-4, where=_world_of,
-              title="Value iteration")
+              uses=["q1"], title="Value iteration")
 def q2(world, gamma, tol=1e-8):
     return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).V
 
@@ -71,7 +71,24 @@ def _():
 
 
 # -- q3: greedy policy -----------------------------------------------------------------------------
-@lab.question("q3", name="greedy_policy", points=1, forbid=PLANNING, atol=0,
+def _first_best_judge(case, expected, got):
+    """The comparison, and on a tie answered with another of the best actions, a sentence
+    saying so."""
+    message = compare(expected, got, atol=0)
+    got = np.asarray(got)
+    if message is None or got.shape != expected.shape or got.dtype.kind not in "iuf":
+        return message
+    Q = np.asarray(case.args[0], dtype=np.float64)
+    for s in np.flatnonzero(got != expected):
+        best = np.flatnonzero(Q[s] >= Q[s].max() - 1e-9)
+        if len(best) > 1 and got[s] in best:
+            return (f"state {s}: actions {best.tolist()} tie for the best value {Q[s].max():g}; "
+                    f"the first of them is {best[0]}, you returned {got[s]:g} (on a tie, "
+                    f"return the lowest action number)")
+    return message
+
+
+@lab.question("q3", name="greedy_policy", points=1, forbid=PLANNING, judge=_first_best_judge,
               title="The greedy policy of Q")
 def q3(Q):
     return mdp.greedy_policy(Q)
@@ -82,6 +99,8 @@ def _():
     rng = np.random.default_rng(1)
     return [Case(np.array([[0.0, 1.0, 0.5, -1.0], [2.0, 0.0, 0.0, 0.0]]),
                  description="a 2-state Q table"),
+            Case(np.array([[1.0, 3.0, 3.0, 0.0], [2.0, 2.0, 2.0, 2.0], [0.0, -1.0, 0.0, 5.0]]),
+                 description="ties: the first of the best actions"),
             Case(rng.normal(size=(11, 4)), description="a random 11x4 Q table")]
 
 
@@ -123,7 +142,7 @@ def _policy_is_optimal(case, expected_policy, got):
 
 
 @lab.question("q5", name="policy_iteration", points=2, forbid=PLANNING, judge=_policy_is_optimal,
-              title="Policy iteration")
+              uses=["q1", "q3", "q4"], title="Policy iteration")
 def q5(world, gamma):
     return mdp.policy_iteration(world, gamma).policy
 
@@ -136,6 +155,31 @@ def _():
 
 # -- q6, q7: analysis (Berkeley CS188 Project 3 style) ---------------------------------------------
 NOT_POSSIBLE = "NOT POSSIBLE"
+MAX_SWEEPS = 10_000  # value iteration with gamma < 1 on these worlds needs a few hundred
+
+
+class SweepLimit(list):
+    """A ``history`` list for value_iteration that stops a run that does not converge.
+
+    ``value_iteration(world, gamma, history=SweepLimit(gamma))`` appends every sweep's values
+    to it; after ``MAX_SWEEPS`` sweeps it raises :class:`coursekit.mdp.NotConvergingError`
+    with a sentence saying so, instead of letting the notebook hang.
+    """
+
+    def __init__(self, gamma, max_sweeps: int = MAX_SWEEPS):
+        super().__init__()
+        self.gamma, self.max_sweeps = gamma, max_sweeps
+
+    def append(self, V):
+        if len(self) > self.max_sweeps:
+            largest = float(np.max(np.abs(V))) if np.size(V) else 0.0
+            raise mdp.NotConvergingError(
+                f"value_iteration has not converged after {self.max_sweeps:,} sweeps "
+                f"(gamma = {self.gamma:g}; the largest value is now {largest:.3g}). With "
+                f"gamma < 1 every sweep shrinks the error by a factor gamma, so a correct "
+                f"value_iteration stops after a few hundred: check that yours passes gamma to "
+                f"q_from_values and stops once the largest change is below tol")
+        super().append(V)
 
 
 def follow_policy(world, policy, max_steps: int = 100):
@@ -162,7 +206,8 @@ def _parameters(answer, names):
             return NOT_POSSIBLE
         return f"expected a tuple ({', '.join(names)}) or NOT_POSSIBLE, got the string {answer!r}"
     if not isinstance(answer, (tuple, list)) or len(answer) != len(names) or not all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in answer):
+            isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+            for x in answer):
         return f"expected a tuple ({', '.join(names)}) of numbers or the string {NOT_POSSIBLE!r}"
     return tuple(float(x) for x in answer)
 
@@ -239,4 +284,4 @@ lab.question("q8", name="answer_bridge_discount", points=1, kind="value",
              title="Bridge grid: cross the bridge with noise 0.2 by changing only the discount")(
     _bridge_discount_only)
 
-__all__ = ["check", "follow_policy", "NOT_POSSIBLE", "random_gridworld"]
+__all__ = ["check", "follow_policy", "NOT_POSSIBLE", "SweepLimit", "random_gridworld"]

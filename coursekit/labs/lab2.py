@@ -16,7 +16,7 @@ import functools
 import numpy as np
 
 from coursekit import mdp, tabular
-from coursekit.checking import Case, Lab
+from coursekit.checking import Case, Lab, compare
 from coursekit.gridworld import RIGHT, GridWorld, cliff_walking, robot_in_a_room
 
 lab = Lab("lab2_q_learning")
@@ -39,7 +39,10 @@ def _pair_words(case):
 # -- q1: epsilon-greedy ----------------------------------------------------------------------------
 def _action_judge(case, expected, got):
     q_row, epsilon, u_explore, u_action, u_tie = case.args
-    if isinstance(got, bool) or not isinstance(got, (int, np.integer)):
+    if isinstance(got, np.integer):
+        return (f"returned a numpy integer (numpy.{type(got).__name__} {int(got)}); the text asks "
+                f"for a Python int: return int(...) of it")
+    if isinstance(got, bool) or not isinstance(got, int):
         return f"expected an action number (an int), got {type(got).__name__} {got!r}"
     if got == expected:
         return None
@@ -77,8 +80,47 @@ def _():
 
 
 # -- q2, q3: the updates ---------------------------------------------------------------------------
+def _moved(Q, s, a, target, alpha):
+    """Q with Q[s, a] moved a step alpha towards target (S&B eq. 2.4), for the judges."""
+    Q = np.array(Q, dtype=np.float64)
+    Q[s, a] += alpha * (target - Q[s, a])
+    return Q
+
+
+def _update_judge(mistakes):
+    """A judge comparing with the reference and, on a mismatch, naming the mistake whose result
+    the answer equals. ``mistakes(case)`` lists (wrong table, sentence)."""
+    def judge(case, expected, got):
+        message = compare(expected, got, 1e-9, _pair_words(case))
+        if message is None:
+            return None
+        got = np.asarray(got, dtype=np.float64) if np.asarray(got).dtype.kind in "biuf" else None
+        for wrong, why in mistakes(case):
+            if got is not None and got.shape == wrong.shape and np.allclose(got, wrong, atol=1e-9):
+                return why
+        return message
+    return judge
+
+
+def _q_learning_mistakes(case):
+    Q, s, a, r, s2, terminated, alpha, gamma = case.args
+    Q = np.asarray(Q, dtype=np.float64)
+    out = []
+    if Q[s2, a] != Q[s2].max() and not terminated:
+        out.append((_moved(Q, s, a, r + gamma * Q[s2, a], alpha),
+                    f"the target used Q[s2, a] = Q[{s2}, {a}] = {Q[s2, a]:.4g}, the value of the "
+                    f"same action in s2; Q-learning's target takes the best action there: "
+                    f"r + gamma * max_a Q[s2, a], with max_a Q[{s2}, a] = {Q[s2].max():.4g}"))
+    if terminated:
+        out.append((_moved(Q, s, a, r + gamma * Q[s2].max(), alpha),
+                    "this step ended the episode (terminated=True): the target is r alone, "
+                    "without gamma * max_a Q[s2, a]"))
+    return out
+
+
 @lab.question("q2", name="q_learning_update", points=2, forbid=FORBID, atol=1e-9,
-              where=_pair_words, title="The Q-learning update (S&B eq. 6.8)")
+              judge=_update_judge(_q_learning_mistakes), untouched=True,
+              title="The Q-learning update (S&B eq. 6.8)")
 def q2(Q, s, a, r, s2, terminated, alpha, gamma):
     return tabular.q_learning_update(Q, s, a, r, s2, alpha, gamma, terminated)
 
@@ -95,6 +137,9 @@ def _():
              description="Q[0, 1] from 0 towards -1 + 0.9 * max(1, 2) = 0.8: 0.4"),
         Case(_small_table(), 0, 1, -1.0, 1, True, 0.5, 0.9,
              description="the same step, but it ends the episode: target -1"),
+        Case(_small_table(), 0, 0, 0.5, 1, False, 0.5, 0.9,
+             description="action 0, not the best action in s2 = 1: target 0.5 + 0.9 * max(1, 2) "
+                         "= 2.3, so Q[0, 0] becomes 1.15"),
         Case(_small_table(), 2, 0, 0.0, 2, False, 0.1, 1.0,
              description="bumping into a wall: s2 = s"),
         Case(rng.normal(size=(11, 4)), 3, 2, 0.7, 6, False, 0.3, 0.95,
@@ -102,8 +147,24 @@ def _():
     ]
 
 
+def _sarsa_mistakes(case):
+    Q, s, a, r, s2, a2, terminated, alpha, gamma = case.args
+    Q = np.asarray(Q, dtype=np.float64)
+    out = []
+    if Q[s2, a2] != Q[s2].max() and not terminated:
+        out.append((_moved(Q, s, a, r + gamma * Q[s2].max(), alpha),
+                    f"the target used max_a Q[s2, a] (Q-learning's); SARSA's target uses the "
+                    f"action taken next, a2 = {a2}: r + gamma * Q[s2, a2]"))
+    if terminated:
+        out.append((_moved(Q, s, a, r + gamma * Q[s2, a2], alpha),
+                    "this step ended the episode (terminated=True): the target is r alone, "
+                    "without gamma * Q[s2, a2]"))
+    return out
+
+
 @lab.question("q3", name="sarsa_update", points=1, forbid=FORBID, atol=1e-9,
-              where=_pair_words, title="The SARSA update (S&B eq. 6.7)")
+              judge=_update_judge(_sarsa_mistakes), untouched=True,
+              title="The SARSA update (S&B eq. 6.7)")
 def q3(Q, s, a, r, s2, a2, terminated, alpha, gamma):
     return tabular.sarsa_update(Q, s, a, r, s2, a2, alpha, gamma, terminated)
 
@@ -129,7 +190,7 @@ HAND_EXAMPLE = [(0, 1, 0.0, 1, False), (1, 0, 1.0, 1, True)] * 2 + [(0, 1, 0.0, 
 
 
 @lab.question("q4", name="replay_q_learning", points=2, forbid=FORBID, atol=1e-9,
-              where=_pair_words, title="Replaying a sequence of transitions")
+              where=_pair_words, uses=["q2"], title="Replaying a sequence of transitions")
 def q4(n_states, n_actions, experience, alpha, gamma):
     Q = np.zeros((n_states, n_actions))
     for s, a, r, s2, terminated in experience:
@@ -186,7 +247,7 @@ def _learns_q_star(case, Q_star, got):
     ``max_a Q(start, a)`` is within 0.01 of V*(start). Noisy world: at the start state, both the
     learned value and the true value of the greedy policy are within 0.15 of V*(start).
     """
-    world, episodes, gamma = case.args[0], case.args[1], case.args[4]
+    world, episodes, epsilon, gamma = case.args[0], case.args[1], case.args[3], case.args[4]
     if not isinstance(got, (tuple, list)) or len(got) != 2:
         return "expected a pair (Q, returns), as the docstring says"
     Q, returns = (np.asarray(x) for x in got)
@@ -194,10 +255,21 @@ def _learns_q_star(case, Q_star, got):
     if Q.shape != (S, A) or Q.dtype.kind not in "iuf":
         return f"Q: expected an array of numbers of shape ({S}, {A}), got shape {Q.shape}"
     if returns.shape != (episodes,) or returns.dtype.kind not in "iuf":
-        return f"returns: expected one number per episode, shape ({episodes},), got {returns.shape}"
+        fewer = returns.ndim == 1 and len(returns) < episodes
+        return (f"returns: expected one number per episode, shape ({episodes},), got "
+                f"{returns.shape}" + (f": {episodes - len(returns)} episode(s) too few?"
+                                      if fewer else ""))
     if not (np.isfinite(Q).all() and np.isfinite(returns).all()):
         return "Q or returns contain NaN or infinite values"
+    if episodes > 1 and returns[-1] == 0 and np.all(returns[:-1] != 0):
+        return (f"the return of the last episode (returns[{episodes - 1}]) is 0, and no other "
+                f"is: did the loop run one episode too few (range(episodes - 1))? Run all "
+                f"{episodes} episodes")
     Q = Q.astype(np.float64)
+    if case.kwargs.get("max_steps") == 1:
+        return _truncated_judge(world, epsilon, gamma, Q, returns)
+    if epsilon == 0 and world.noise > 0:
+        return _seeded_once_judge(returns)
     V_star = Q_star.max(axis=1)
     s0, strict = world.start, world.noise == 0
     tol = STRICT_VALUE_TOL if strict else NOISY_TOL
@@ -219,9 +291,58 @@ def _learns_q_star(case, Q_star, got):
     return None
 
 
+def _truncated_judge(world, epsilon, gamma, Q, returns):
+    """Episodes of one step from the start (max_steps = 1): every episode is truncated, and
+    Q-learning only ever updates Q(start, .), each towards r + gamma max_a Q(s2, a), where
+    Q(s2, .) stays 0 unless s2 is the start itself. In a deterministic world Q(start, .)
+    converges to the fixed point of that."""
+    s0 = world.start
+    probs = world.P[:, s0, :]  # (A, S)
+    Q0 = np.zeros(world.n_actions)
+    for _ in range(2000):
+        Q0 = world.R[s0] + gamma * probs[:, s0] * Q0.max()
+    others = np.delete(np.arange(world.n_states), s0)
+    one_step = np.isclose(returns[:, None], world.R[s0][None, :], atol=1e-9).any(axis=1)
+    if not one_step.all():
+        return (f"with max_steps = 1 every episode is one step, so every return is one step's "
+                f"reward ({', '.join(f'{r:g}' for r in np.unique(world.R[s0]))}), but "
+                f"returns[{int(np.argmin(one_step))}] is not: stop each episode after max_steps "
+                f"steps")
+    if np.any(Q[others] != 0):
+        return ("with max_steps = 1 the agent never gets past its first step, so only "
+                "Q(start, .) can change, but other entries of your Q did: stop each episode "
+                "after max_steps steps")
+    bootstrap = probs[:, s0] > 0
+    if np.allclose(Q[s0][bootstrap], world.R[s0][bootstrap], atol=1e-3) and \
+            not np.allclose(Q0[bootstrap], world.R[s0][bootstrap], atol=1e-3):
+        a = int(np.flatnonzero(bootstrap)[0])
+        return (f"with max_steps = 1 every episode is cut off after one step (truncated), and "
+                f"your updates treated that as the end of the task: Q(start, "
+                f"{world.action_names[a]}) = {Q[s0, a]:.4f}, the reward alone. A truncated "
+                f"step still bootstraps (target {Q0[a]:.4f} here): pass terminated, not "
+                f"terminated or truncated, to the update")
+    worst = int(np.argmax(np.abs(Q[s0] - Q0)))
+    if abs(Q[s0, worst] - Q0[worst]) > 5e-3:
+        return (f"with max_steps = 1, Q(start, {world.action_names[worst]}) should settle at "
+                f"{Q0[worst]:.4f}, yours is {Q[s0, worst]:.4f}")
+    return None
+
+
+def _seeded_once_judge(returns):
+    """A greedy agent (epsilon = 0) in a noisy world: the slips make episodes differ, unless
+    the environment draws the same numbers in every episode (seeded again each time)."""
+    last = returns[-100:]
+    if len(np.unique(np.round(last, 9))) <= 2:
+        return (f"the last {len(last)} episodes all have the same return or two ({last[-1]:g}): "
+                f"in this noisy world the slips make episodes differ, unless the environment "
+                f"draws the same random numbers in every episode. Seed it once, at the first "
+                f"env.reset(seed=...), and call env.reset() without a seed afterwards")
+    return None
+
+
 @lab.question("q5", name="train_q_learning", points=3, forbid=FORBID, judge=_learns_q_star,
-              title="A Q-learning agent on a grid world")
-def q5(world, episodes, alpha, epsilon, gamma, seed):
+              uses=["q1", "q2"], title="A Q-learning agent on a grid world")
+def q5(world, episodes, alpha, epsilon, gamma, seed, max_steps=1000):
     """The reference is what the agent should learn: Q* by value iteration."""
     return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).Q
 
@@ -235,6 +356,12 @@ def _():
         Case(robot_in_a_room(), 1000, 0.05, 0.5, 0.9, 0,
              description="AIMA's 4x3 world (noise 0.2), 1000 episodes, alpha 0.05, epsilon 0.5, "
                          "gamma 0.9: V(start) and the greedy policy's value within 0.15"),
+        Case(robot_in_a_room(noise=0.0), 300, 0.5, 0.5, 0.9, 0, max_steps=1,
+             description="max_steps = 1: every episode is truncated after one step, and its "
+                         "update still bootstraps"),
+        Case(robot_in_a_room(), 300, 0.5, 0.0, 0.9, 0,
+             description="a greedy agent (epsilon = 0) in the noisy 4x3 world: the environment "
+                         "is seeded once, so episodes differ"),
     ]
 
 
@@ -298,9 +425,8 @@ def _online_judge(answer):
     online = {m: r.returns[:, -100:].mean() for m, r in results.items()}
     best = max(online, key=online.get)
     return None if key == best else (
-        f"look at the curves again: in {CLIFF['runs']} runs of {CLIFF['episodes']} episodes, "
-        f"SARSA collects {online['sarsa']:.1f} per episode on average over the last 100 episodes "
-        f"and Q-learning {online['q_learning']:.1f}")
+        "not what the experiment shows: look again at the two learning curves late in training, "
+        "and at the averages over the last 100 episodes printed below them")
 
 
 lab.question("q6", name="answer_online", points=1, kind="value",
@@ -356,7 +482,8 @@ def _greedy_exit_judge(answer):
     right, _ = corridor_experiment(0.0)
     truth = "b" if right > 0.5 else "a"
     return None if key == truth else (
-        f"with epsilon = 0, {100 * right:.0f}% of the runs go right from S")
+        "not what the experiment shows: look again at the ten seeds' greedy actions in S and at "
+        "the line for epsilon = 0.0 in the corridor experiment's printout")
 
 
 lab.question("q8a", name="answer_greedy_exit", points=1, kind="value",
@@ -366,7 +493,7 @@ LEARNT_AT_LEAST, ONLINE_AT_LEAST = 0.9, 6.5
 
 
 def _epsilon_judge(answer):
-    if isinstance(answer, bool) or not isinstance(answer, (int, float)):
+    if isinstance(answer, bool) or not isinstance(answer, (int, float, np.integer, np.floating)):
         return f"expected a number epsilon in [0, 1], got {answer!r}"
     if not 0 <= answer <= 1:
         return f"epsilon must be in [0, 1], got {answer}"
@@ -418,7 +545,7 @@ def replay_rms_errors(step_size) -> np.ndarray:
 
 
 def _alpha_judge(answer):
-    if isinstance(answer, bool) or not isinstance(answer, (int, float)):
+    if isinstance(answer, bool) or not isinstance(answer, (int, float, np.integer, np.floating)):
         return f"expected a number, the constant step size alpha in (0, 1], got {answer!r}"
     if not 0 < answer <= 1:
         return f"alpha must be in (0, 1], got {answer}"

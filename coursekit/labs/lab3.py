@@ -176,8 +176,7 @@ def _net_judge(agent, mark):
     from coursekit.deeptraffic import Agent
 
     if not isinstance(agent, Agent):
-        return (f"expected my_net to be the trained net that train() returns, got "
-                f"{type(agent).__name__}")
+        return f"my_net is a {type(agent).__name__}: expected {NET_EXPECTED}"
     score = net_score(agent)
     if score >= mark:
         return None
@@ -185,9 +184,12 @@ def _net_judge(agent, mark):
             f"{EVALUATION['frames']} frames): below {mark:g} mph")
 
 
-lab.question("q7", name="my_net", points=4, kind="value",
+NET_EXPECTED = ("the trained net, the Agent that train() returns: assign my_net = agent, where "
+                "agent = train(config, ...)")
+
+lab.question("q7", name="my_net", points=4, kind="value", expects=NET_EXPECTED,
              title=f"A net that reaches the course's {PASS_MARK:g} mph")(_net_judge)
-lab.question("q8", name="my_net", points=2, kind="value", cell="q7",
+lab.question("q8", name="my_net", points=2, kind="value", cell="q7", expects=NET_EXPECTED,
              title="Faster: 68 and 71 mph")(_net_judge)
 
 
