@@ -78,3 +78,66 @@ def test_check_looks_the_answer_up_by_name():
     assert "is not defined yet" in str(check("q6c", quiet=True))
     globals()["answer_6b"] = (0.3, 0.2, 0.0)  # as a notebook cell would define it
     assert check("q6b", quiet=True)
+
+
+def test_ties_need_the_first_best_action():
+    def last_best(Q):
+        Q = np.asarray(Q)
+        return Q.shape[1] - 1 - np.argmax(Q[:, ::-1], axis=1)
+
+    report = check("q3", last_best, quiet=True)
+    assert not report and "state 0: actions [1, 2] tie for the best value 3; the first of them " \
+        "is 1, you returned 2" in str(report)
+    assert check("q3", lambda Q: np.argmax(Q, axis=1), quiet=True)
+
+
+def q_from_values(world, V, gamma):  # a student's q1, replaced by the tests below
+    return world.R + gamma * (world.P @ V).T
+
+
+def value_iteration(world, gamma, tol=1e-10, history=None):
+    V = np.zeros(world.n_states)
+    while True:
+        V_new = q_from_values(world, V, gamma).max(axis=1)
+        if history is not None:
+            history.append(V_new)
+        if np.abs(V_new - V).max() < tol:
+            return V_new
+        V = V_new
+
+
+@pytest.mark.parametrize("wrong_q1, says", [
+    (lambda world, V, gamma: world.R + gamma * (world.P @ V),  # no transpose: a traceback
+     "q_from_values (q1) raised an error on this input, fix it first:"),
+    (lambda world, V, gamma: world.R + 0.99 * (world.P @ V).T,  # gamma ignored: wrong values
+     "q_from_values (q1) is wrong on this input, fix it first (value at state"),
+])
+def test_a_failure_inside_q1_is_blamed_on_q1(wrong_q1, says):
+    namespace = globals()
+    assert check("q2", value_iteration, quiet=True)
+    good, namespace["q_from_values"] = namespace["q_from_values"], wrong_q1
+    try:
+        report = check("q2", value_iteration, quiet=True)
+    finally:
+        namespace["q_from_values"] = good
+    failed = [o.message for o in report.outcomes if not o.passed]
+    assert failed and all(m.startswith(says) for m in failed), failed
+    assert lab.dependency_note("q2", {"q1"}) == (
+        "this question uses q_from_values (q1), which fails checks of its own: fix it first; "
+        "the failures here may come from it")
+    assert lab.dependency_note("q2", {"q3"}) == ""
+
+
+def test_a_diverging_value_iteration_stops_with_a_message():
+    from coursekit.gridworld import discount_grid
+    from coursekit.labs.lab1 import SweepLimit
+
+    def ignores_gamma(world, gamma, tol=1e-10, history=None):
+        return value_iteration(world, 1.0, tol, history)
+
+    world = discount_grid(step_reward=1.0)  # answer_6e's living reward: with gamma 1 it diverges
+    with pytest.raises(mdp.NotConvergingError, match="has not converged after 10,000 sweeps"):
+        ignores_gamma(world, 0.9, history=SweepLimit(0.9))
+    history = SweepLimit(0.9)
+    value_iteration(world, 0.9, history=history)  # a correct one converges well before
+    assert 10 < len(history) < 1000

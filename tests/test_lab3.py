@@ -12,7 +12,7 @@ from coursekit.checking import decode, encode
 from coursekit.deeptraffic import Agent, default_config
 from coursekit.deeptraffic.brain import build_network
 from coursekit.grading import GradeOptions, grade, load_lab
-from coursekit.labs.lab3 import PASS_MARK, lab, net_score
+from coursekit.labs.lab3 import PASS_MARK, check, lab, net_score
 from coursekit.notebooks import make_student_notebook, read_lab
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,7 +101,11 @@ def test_a_net_travels_as_data_and_is_judged_by_its_score():
     assert score < PASS_MARK  # an untrained net is slow
     outcome = lab["q7"].judge_answer(lab["q7"].cases()[0], back)
     assert not outcome.passed and f"{score:.2f} mph" in outcome.message
-    assert "expected my_net" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+    assert "not a trained net: expected the trained net, the Agent that train() returns: " \
+        "assign my_net = agent" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+    report = str(check("q7", default_config(), quiet=True))  # my_net = config
+    assert "my_net is a coursekit.deeptraffic.brain.TrainingConfig object: expected the " \
+        "trained net" in report and "assign my_net = agent" in report, report
 
 
 def test_a_forged_net_is_refused_not_run():

@@ -176,7 +176,7 @@ def _net_judge(agent, mark):
     from coursekit.deeptraffic import Agent
 
     if not isinstance(agent, Agent):
-        return f"my_net is a {type(agent).__name__}: expected {NET_EXPECTED}"
+        return f"my_net is of type {type(agent).__name__}, not a trained net: expected {NET_EXPECTED}"
     score = net_score(agent)
     if score >= mark:
         return None
