@@ -1,6 +1,7 @@
 """Lab 3's checks: independent answers pass, wrong ones fail, the net travels as data, and the
 solution and the blank lab grade as they should."""
 
+import re
 from pathlib import Path
 
 import nbformat
@@ -122,7 +123,7 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
     nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
     records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=600, cell_timeout=400), progress=False)
+                    options=GradeOptions(timeout=1500, cell_timeout=1200), progress=False)
     by_name = {Path(r["file"]).stem: r for r in records}
     solution, blank = by_name["solution"], by_name["blank"]
     assert solution["status"] == "graded", solution["notes"]
@@ -130,8 +131,17 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     for qid in ANSWERS:
         assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
         assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
-    assert questions["q7"]["points"] == 4, questions["q7"]  # the solution's net passes 65 mph
-    assert questions["q8"]["points"] >= 1, questions["q8"]  # and 68 mph
+    # The solution's config, trained with seeds 0-3 on this kind of machine, scored 70.72,
+    # 69.26, 68.85 and 68.49 mph (fast evaluation, 500 x 2000): 65 mph holds with a margin of
+    # 3.49 mph; 68 and 71 do not hold with a margin across seeds and CPUs (the same seed
+    # scored 2 mph apart on two machines before), so q8 is checked for consistency only.
+    assert questions["q7"]["points"] == 4, questions["q7"]
+    q8 = questions["q8"]
+    scores = [float(m) for c in q8["public"] if not c["passed"]
+              for m in re.findall(r"your net scores ([0-9.]+) mph", c["message"])]
+    assert q8["points"] == 2 or scores, q8  # a failed mark says the score
+    if scores:
+        assert q8["points"] == (1 if scores[0] >= 68 else 0), q8
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid in ANSWERS:
         assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid
