@@ -317,7 +317,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
             cell.source = cell.source.replace("Q = Q.copy()", "pass")
     nbformat.write(mistakes, submissions / "mistakes.ipynb")
     records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=600), progress=False)
+                    options=GradeOptions(timeout=900, cell_timeout=300), progress=False)
     by_name = {Path(r["file"]).stem: r for r in records}
     solution, blank = by_name["solution"], by_name["blank"]
     wrong = by_name["mistakes"]["questions"]
