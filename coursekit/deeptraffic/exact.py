@@ -31,6 +31,7 @@ from coursekit.deeptraffic import rng
 from coursekit.deeptraffic.config import (
     FRAMES_PER_DECISION,
     LANES,
+    N_ACTIONS,
     N_CARS,
     PATCHES,
     DeepTrafficConfig,
@@ -63,6 +64,25 @@ def _divide(v: float, a: float) -> float:
     if math.isnan(v) or v == 0.0:
         return _NAN
     return math.copysign(math.inf, v) * math.copysign(1.0, a)
+
+
+def _safety(v1: float, v2: float, v3: float, v4: float, a: float) -> float:
+    """The safety system for one car: ``c = min(2, 0.5*(d-1), v_d/a)`` over the cells
+    d = 1..4 ahead that hold a car (v_d < 100)."""
+    c = 2.0
+    if v1 < 100.0 or v2 < 100.0 or v3 < 100.0 or v4 < 100.0:
+        if a > 0.0:  # v/a is finite: the plain minimum is the original's
+            if v1 < 100.0:
+                c = min(c, 0.0, v1 / a)
+            if v2 < 100.0:
+                c = min(c, 0.5, v2 / a)
+            if v3 < 100.0:
+                c = min(c, 1.0, v3 / a)
+            if v4 < 100.0:
+                c = min(c, 1.5, v4 / a)
+        else:
+            c = _safety_factor((v1, v2, v3, v4), a)
+    return c
 
 
 def _safety_factor(values, a: float) -> float:
@@ -105,8 +125,12 @@ class ExactRoad:
             start = (col + pc) * H + pr
             self._template[start:start + PATCHES] = [100.0] * PATCHES
         self._map = list(self._template)
+        # Flat index of the cell (lane, row 0) of each lane: a car on its lane (x = 20*lane + 4)
+        # has all its columns there.
+        self._lane_top = [(lane + pc) * H + pr for lane in range(LANES)]
+        self._safety_top = [-1] * N_CARS
         self._in_rows = [float(h) for h in range(-A, B)]
-        self._in_cols = list(range(-L, L + 1))
+        self._in_col_offsets = [g * H for g in range(-L, L + 1)]
         self._ready = False
 
     # ------------------------------------------------------------------------------------------
@@ -166,90 +190,66 @@ class ExactRoad:
         """One frame: steps 1-10 of the original's frame (see ``sim.py``)."""
         if not self._ready:
             raise RuntimeError("call reset() before the first frame")
-        floor = math.floor
-        X, Y, A, C, TX, LANE, SP = self.x, self.y, self.a, self.c, self.tx, self.lane, self.speed
-        n_red, H = self.n_red, self._H
-        origin = self._pc * H + self._pr  # flat index of cell (col 0, row 0)
+        X, Y, A, C, LANE, SP = self.x, self.y, self.a, self.c, self.lane, self.speed
+        n_red, lane_top, floor = self.n_red, self._lane_top, math.floor
         grid = self._map
         grid[:] = self._template  # 1. clear the map
         E, v, sliding = self.E, self.v, self._changing
         # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
         # in car i's safety column at its top row, or -1 when its rows must be computed by
         # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
-        safety_top = [-1] * N_CARS
+        safety_top = self._safety_top
         changing = False
+        low, high = _ROW_MARGIN, 1 - _ROW_MARGIN
         for i in range(N_CARS):
             sp = SP[i]
             y = Y[i] - (sp - E)
-            x, tx = X[i], TX[i]
-            if sliding and x != tx:  # (x == tx: the original's snap changes nothing)
-                d = tx - x
-                if abs(d) < LATERAL_STEP:
-                    x = tx
-                else:
-                    x += math.copysign(LATERAL_STEP, d)
-                    changing = True
-                X[i] = x
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
-                if math.isnan(y):
-                    raise FloatingPointError(_NAN_POSITION)
-                v = rng.step(v)
-                lane = floor(7 * rng.uniform(v))
-                LANE[i] = lane
-                X[i] = TX[i] = 20.0 * lane + 4
-                if i >= n_red:
-                    v = rng.step(v)
-                    A[i] = 1 + 0.7 * (0.5 * rng.uniform(v))
-                Y[i] = SPAWN_BOTTOM if y < -68.0 else SPAWN_TOP
-                continue  # entirely off the map: its stamp writes nothing
+                v = self._respawn(i, y, v)
+                safety_top[i] = -1  # entirely off the map: its stamp writes nothing
+                continue
             Y[i] = y
-            # The stamp: rows floor(y/10) .. floor((y + 30)/10) in columns x/20, (x + 10)/20.
-            if x == tx:
-                col0 = col1 = col_s = LANE[i]  # x = 20*lane + 4: every column is the lane
-            else:
-                col0, col1 = floor(x / 20), floor((x + 10) / 20)
-                col_s = floor((x + 7.5) / 20)
+            if sliding:  # (x == tx: the original's snap changes nothing)
+                x, tx = X[i], self.tx[i]
+                if x != tx:
+                    d = tx - x
+                    if abs(d) < LATERAL_STEP:
+                        x = tx
+                    else:
+                        x += math.copysign(LATERAL_STEP, d)
+                        changing = True
+                    X[i] = x
+                    if x != tx:  # between two lanes: the columns by the original's formulas
+                        safety_top[i] = self._stamp(x, y, sp)
+                        continue
+            # On its lane (x = 20*lane + 4), so every column of the car is its lane's.
             q = y / 10
             row0 = floor(q)
-            if _ROW_MARGIN <= q - row0 <= 1 - _ROW_MARGIN:  # see sim._ROW_MARGIN
-                row6 = row0 + 3
-                safety_top[i] = col_s * H + origin + row0
-            else:
-                row6 = floor((y + 30) / 10)
-            # Only cells on the road are written. (A conditional costs less than max() here.)
-            lo = row0 if row0 > 0 else 0  # noqa: FURB136
-            hi = row6 if row6 < PATCHES - 1 else PATCHES - 1  # noqa: FURB136
-            if lo <= hi:
-                n = hi - lo + 1
-                start = col0 * H + origin + lo
-                grid[start:start + n] = [sp] * n
-                if col1 != col0:
-                    start += H
-                    grid[start:start + n] = [sp] * n
+            if not low <= q - row0 <= high:  # see sim._ROW_MARGIN
+                safety_top[i] = self._stamp(X[i], y, sp)
+                continue
+            # The car covers rows row0 .. row0 + 3; only cells on the road are written.
+            safety_top[i] = k = lane_top[LANE[i]] + row0
+            if 0 <= row0 <= PATCHES - 4:  # (four stores cost less than a slice assignment)
+                grid[k] = grid[k + 1] = grid[k + 2] = grid[k + 3] = sp
+            elif -4 < row0 < PATCHES:
+                lo, hi = max(row0, 0), min(row0 + 3, PATCHES - 1)
+                grid[k - row0 + lo:k - row0 + hi + 1] = [sp] * (hi - lo + 1)
         self._changing = changing
         # 3. Scroll.
         self.E = 1.5 - (Y[0] - EGO_Y)
         # 4. Safety system, then (white cars) a random lane change, car by car.
         multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
-        for i, k in enumerate(safety_top):
-            if k >= 0:
-                v1, v2, v3, v4 = grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4]
-            else:
-                v1, v2, v3, v4 = self._safety_values(i)
+        for i in range(N_CARS):
+            k = safety_top[i]
             ai = A[i]
-            c = 2.0
-            if v1 < 100.0 or v2 < 100.0 or v3 < 100.0 or v4 < 100.0:
-                if ai > 0.0:  # v/a is finite: the plain minimum is the original's
-                    if v1 < 100.0:
-                        c = min(c, 0.0, v1 / ai)
-                    if v2 < 100.0:
-                        c = min(c, 0.5, v2 / ai)
-                    if v3 < 100.0:
-                        c = min(c, 1.0, v3 / ai)
-                    if v4 < 100.0:
-                        c = min(c, 1.5, v4 / ai)
-                else:
-                    c = _safety_factor((v1, v2, v3, v4), ai)
+            if k < 0:
+                c = _safety(*self._safety_values(i), ai)
+            elif grid[k - 1] == 100.0 and grid[k - 2] == 100.0 and grid[k - 3] == 100.0 \
+                    and grid[k - 4] == 100.0:  # the 4 cells ahead are empty
+                c = 2.0
+            else:
+                c = _safety(grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4], ai)
             C[i] = c
             SP[i] = c * ai
             if i >= n_red:
@@ -277,6 +277,45 @@ class ExactRoad:
                 sp = SP[i]
                 self.score_sum += (sp if not sp <= 0.0 else 0.0) / n_red
 
+    def _respawn(self, i: int, y: float, v: int) -> int:
+        """Car i left the map: it comes back at the other end in a new lane ``floor(7*U)``
+        and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v``; returns
+        the new state of ``v``."""
+        if math.isnan(y):
+            raise FloatingPointError(_NAN_POSITION)
+        v = rng.step(v)
+        lane = math.floor(7 * rng.uniform(v))
+        self.lane[i] = lane
+        self.x[i] = self.tx[i] = 20.0 * lane + 4
+        if i >= self.n_red:
+            v = rng.step(v)
+            self.a[i] = 1 + 0.7 * (0.5 * rng.uniform(v))
+        self.y[i] = SPAWN_BOTTOM if y < -68.0 else SPAWN_TOP
+        return v
+
+    def _stamp(self, x: float, y: float, value: float) -> int:
+        """A car's stamp by the original's formulas: rows floor(y/10) .. floor((y + 30)/10)
+        (on the road) in columns x/20 and (x + 10)/20. Returns the flat index of the cell of
+        its safety column (x + 7.5)/20 at its top row, or -1 when y/10 is within rounding error
+        of a whole number (then ``_safety_values`` reads the safety cells by the formulas)."""
+        floor, H = math.floor, self._H
+        col0, col1, col_s = floor(x / 20), floor((x + 10) / 20), floor((x + 7.5) / 20)
+        q = y / 10
+        row0 = floor(q)
+        if _ROW_MARGIN <= q - row0 <= 1 - _ROW_MARGIN:
+            row6, top = row0 + 3, self._lane_top[0] + col_s * H + row0
+        else:
+            row6, top = floor((y + 30) / 10), -1
+        lo, hi = max(row0, 0), min(row6, PATCHES - 1)
+        if lo <= hi:
+            n = hi - lo + 1
+            start = self._lane_top[0] + col0 * H + lo
+            self._map[start:start + n] = [value] * n
+            if col1 != col0:
+                start += H
+                self._map[start:start + n] = [value] * n
+        return top
+
     def _safety_values(self, i: int):
         """The 4 cells ahead of car i by the original's formulas: column (x + 7.5)/20, rows
         (y - 10*d)/10, floored (reads off the map give NaN: no braking)."""
@@ -297,18 +336,23 @@ class ExactRoad:
     def learning_inputs(self, car: int) -> np.ndarray:
         """Car ``car``'s learning input, shape (1, n_inputs), as ``Simulation.learning_inputs``:
         rows floor(floor(y)/10 + h), lanes lane + g, value/100, off the road 0."""
-        top = math.floor(self.y[car]) / 10
-        lane, grid, H, pr, pc = self.lane[car], self._map, self._H, self._pr, self._pc
-        values = []
-        for h in self._in_rows:
-            row = math.floor(top + h)
-            for g in self._in_cols:
-                value = grid[(lane + g + pc) * H + pr + row] / 100
-                values.append(0.0 if math.isnan(value) else value)
-        return np.array(values).reshape(1, -1)
+        floor, grid = math.floor, self._map
+        top = floor(self.y[car]) / 10
+        lane_start = self._lane_top[0] + self.lane[car] * self._H
+        cols = [lane_start + offset for offset in self._in_col_offsets]
+        cells = [grid[col + floor(top + h)] for h in self._in_rows for col in cols]
+        # (v != v: NaN, off the road, reads as 0; v / 100 is the same division as numpy's)
+        return np.array([[0.0 if v != v else v / 100 for v in cells]])
 
     def _decide(self, car: int, policy) -> None:
-        action = int(check_actions(policy(self.learning_inputs(car)), 1)[0])
+        actions = policy(self.learning_inputs(car))
+        # The common answer, one valid integer action in an array, is accepted as it is;
+        # anything else goes through check_actions (which explains what is wrong).
+        if type(actions) is np.ndarray and actions.shape == (1,) and actions.dtype.kind in "iu" \
+                and 0 <= actions[0] < N_ACTIONS:
+            action = int(actions[0])
+        else:
+            action = int(check_actions(actions, 1)[0])
         self.apply_action(car, action)
 
     def apply_action(self, car: int, action: int) -> None:
