@@ -201,8 +201,7 @@ class ExactRoad:
         safety_top = self._safety_top
         changing = False
         low, high = _ROW_MARGIN, 1 - _ROW_MARGIN
-        for i in range(N_CARS):
-            sp = SP[i]
+        for i, sp in enumerate(SP):
             y = Y[i] - (sp - E)
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
                 v = self._respawn(i, y, v)
@@ -240,9 +239,7 @@ class ExactRoad:
         self.E = 1.5 - (Y[0] - EGO_Y)
         # 4. Safety system, then (white cars) a random lane change, car by car.
         multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
-        for i in range(N_CARS):
-            k = safety_top[i]
-            ai = A[i]
+        for i, k, ai in zip(range(N_CARS), safety_top, A):
             if k < 0:
                 c = _safety(*self._safety_values(i), ai)
             elif grid[k - 1] == 100.0 and grid[k - 2] == 100.0 and grid[k - 3] == 100.0 \
