@@ -151,6 +151,8 @@ class DrivingSim:
     def step(self, steering, throttle=None):
         """Advance every car by one time step; returns (reward, terminated, truncated)."""
         u = self.check_steering(steering)
+        if self.n_cars == 1 and not self.done[0]:
+            return self._step_one(float(u[0]), throttle)
         u = np.minimum(np.maximum(u, -1.0), 1.0)  # clip (np.clip is slower on small arrays)
         p, w = self.params, self.world
         all_active = not self.done.any()
@@ -211,6 +213,67 @@ class DrivingSim:
         self.done |= off
         self.done |= truncated
         return reward, off, truncated
+
+    def _step_one(self, u: float, throttle):
+        """``step`` for one car that is not done, in Python floats.
+
+        The same operations in the same order as the arrays above: Python's float arithmetic
+        is IEEE double precision like numpy's, and the trigonometric functions are numpy's own
+        (called on scalars), so the results are the same bit for bit; what is saved is
+        numpy's cost per call, which on arrays of one element is the whole cost.
+        """
+        p, w = self.params, self.world
+        u = min(max(u, -1.0), 1.0)
+        v = float(self.v[0])
+        if self.speed_control:
+            if throttle is None:
+                raise ValueError("this simulation has speed control: step(steering, throttle)")
+            a = min(max(float(self.check_steering(throttle, "throttle")[0]), -1.0), 1.0)
+            v = min(max(v + a * p.max_accel * p.dt, p.min_speed), p.max_speed)
+            self.v = np.array([v])
+        elif throttle is not None:
+            raise ValueError("this simulation drives at a constant speed: give no throttle "
+                             "(use speed_control=True for a second action)")
+        # bicycle_step, written out for scalars
+        x0, y0, psi0 = float(self.x[0]), float(self.y[0]), float(self.psi[0])
+        beta = float(np.arctan(float(np.tan(u * p.max_steer)) * (p.lr / p.wheelbase)))
+        course = psi0 + beta
+        step = v * p.dt
+        x = x0 + step * float(np.cos(course))
+        y = y0 + step * float(np.sin(course))
+        psi = psi0 + step * float(np.sin(beta)) * (1 / p.lr)
+        # texel_of and the localisation, as in step
+        inv = 1.0 / RESOLUTION
+        texel = int(y * inv - float(self._row_offset[0])) * w.n_cols \
+            + int(x * inv - float(self._col_offset[0]))
+        nearest = w.nearest
+        g = int(nearest[min(max(texel, 0), nearest.size - 1)])  # (take's mode="clip")
+        lost = g < 0
+        if lost:
+            g = int(self.sample[0])
+        fx, fy, tx, ty, nx, ny, fs = w.frame[g].tolist()
+        rx, ry = x - fx, y - fy
+        lat = rx * nx + ry * ny
+        length = float(self._length[0])
+        s = (fs + rx * tx + ry * ty) % length
+        ds = s - float(self.s[0])
+        ds -= length * round(ds / length)  # (round: half to even, as np.rint)
+        self.abs_dsteer_sum[0] += abs(u - float(self.steering[0]))
+        self.x, self.y, self.psi = np.array([x]), np.array([y]), np.array([psi])
+        self.steering = np.array([u])
+        self.sample = np.array([g], dtype=nearest.dtype)
+        self.s, self.lateral = np.array([s]), np.array([lat])
+        self.distance[0] += ds
+        self.abs_lateral_sum[0] += abs(lat)
+        self.steps[0] += 1
+        off = abs(lat) > float(self._half_width[0]) or lost
+        limit = int(self.steps[0]) >= self.max_steps
+        if self.max_laps is not None:
+            limit = limit or float(self.distance[0]) >= self.max_laps * length
+        truncated = limit and not off
+        self.off_road[0] |= off
+        self.done[0] = bool(self.done[0]) or off or truncated
+        return np.array([ds]), np.array([off]), np.array([truncated])
 
     @property
     def heading_error(self) -> np.ndarray:
