@@ -20,6 +20,7 @@ dependencies:
   - gymnasium
   - tqdm
   - scikit-learn
+  - distributed
   - pytest
   - pytest-xdist
   - ruff

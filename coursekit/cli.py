@@ -149,13 +149,17 @@ def _deeptraffic_train(args) -> int:
     return 0
 
 
+_SCHEDULER_HELP = ("run on a Dask cluster: tcp://HOST:8786 (a running `dask scheduler`) or "
+                   "local:N (N worker processes on this machine); needs coursekit[cluster]")
+
+
 def _deeptraffic_leaderboard(args) -> int:
     from coursekit.deeptraffic.leaderboard import leaderboard
 
     try:
         rows = leaderboard(args.submissions, args.out, mode=args.mode, runs=args.runs,
-                           frames=args.frames, workers=args.workers)
-    except (ValueError, NotADirectoryError) as exc:
+                           frames=args.frames, workers=args.workers, scheduler=args.scheduler)
+    except (ValueError, NotADirectoryError, ImportError, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     ranked = [r for r in rows if r["score"] is not None]
@@ -235,6 +239,7 @@ def _add_deeptraffic(sub) -> None:
     lb.add_argument("--runs", type=int, default=500, help="runs (default 500)")
     lb.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
     lb.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    lb.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
     lb.set_defaults(func=_deeptraffic_leaderboard)
 
 

@@ -8,14 +8,21 @@ score; ``mode="exact"`` by default, the original's chained runs) and writes a ra
 
 Speed: exact mode simulates one road per net, so nets with the same game parameters are
 evaluated together, ``group`` nets per chain batch (one vectorised simulation), and the batches
-run in parallel over ``workers`` processes.
+run in parallel over ``workers`` processes, or, with ``scheduler="tcp://HOST:8786"`` or
+``"local:N"``, on the workers of a Dask cluster (``coursekit.cluster``). A batch is plain data,
+the net files' names and bytes, so a worker needs no shared disk; the scores are the same as a
+local run's to the last digit (the same batches, the same arithmetic). ``rank_nets`` takes any
+``concurrent.futures.Executor``.
+
+Besides the tables, ``leaderboard_scores.png`` plots the distribution of the scores.
 """
 
 from __future__ import annotations
 
 import csv
 import os
-from concurrent.futures import ProcessPoolExecutor
+import tempfile
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -23,21 +30,53 @@ from coursekit.deeptraffic.agent import NetFileError, load_agent
 from coursekit.deeptraffic.config import PASS_MARK
 from coursekit.deeptraffic.evaluate import MODES, evaluate_many
 
-__all__ = ["leaderboard"]
+__all__ = ["evaluate_group", "leaderboard", "rank_nets"]
 
 
+def evaluate_group(nets, runs, frames, mode):
+    """Evaluate nets of the same game together; ``nets``: (name, file bytes) pairs.
 
-
-def _evaluate_group(paths, runs, frames, mode):
-    agents = [load_agent(p) for p in paths]
+    The task a worker runs: plain data in, plain data out, [(name, score, mean, std, seconds)].
+    The bytes are read back by ``load_agent`` (data only) from a private temporary folder.
+    """
+    with tempfile.TemporaryDirectory(prefix="coursekit-nets-") as tmp:
+        agents = []
+        for i, (_, raw) in enumerate(nets):
+            path = Path(tmp) / f"{i}.pt"
+            path.write_bytes(raw)
+            agents.append(load_agent(path))
     results = evaluate_many(agents, runs=runs, frames=frames, mode=mode,
                             config=agents[0].config.game)
-    return [(str(p), r.score, r.mean, r.std, r.seconds) for p, r in zip(paths, results)]
+    return [(name, r.score, r.mean, r.std, r.seconds) for (name, _), r in zip(nets, results)]
+
+
+def rank_nets(executor: Executor, batches, rows, *, runs, frames, mode, bar=None) -> None:
+    """Evaluate ``batches`` (lists of net paths) on ``executor``; fill in ``rows`` (keyed by
+    path) as the results come back. A batch that fails marks its nets with the reason."""
+    futures = {executor.submit(evaluate_group, [(str(p), p.read_bytes()) for p in batch],
+                               runs, frames, mode): batch for batch in batches}
+    for future in as_completed(futures):
+        batch = futures[future]
+        try:
+            results = future.result()
+        except Exception as exc:  # noqa: BLE001 -- a net that cannot drive: report it
+            for p in batch:
+                rows[str(p)]["error"] = f"evaluation failed: {type(exc).__name__}: {exc}"
+            results = []
+        for path, score, mean, std, _ in results:
+            rows[path].update(score=score, mean=round(mean, 3), std=round(std, 3),
+                              passed=score >= PASS_MARK)
+        if bar is not None:
+            bar.update(len(batch))
 
 
 def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: int = 2000,
-                workers: int = 2, group: int = 16, progress: bool = True) -> list[dict]:
-    """Evaluate and rank the nets in ``folder``; returns the rows, best first."""
+                workers: int = 2, group: int = 16, progress: bool = True,
+                scheduler: str | None = None) -> list[dict]:
+    """Evaluate and rank the nets in ``folder``; returns the rows, best first.
+
+    scheduler: None (``workers`` local processes), ``"local:N"`` or a Dask scheduler address
+    (``"tcp://HOST:8786"``): the batches run on that cluster's workers."""
     folder, out = Path(folder), Path(out)
     if not folder.is_dir():
         raise NotADirectoryError(f"submissions folder not found: {folder}")
@@ -65,19 +104,15 @@ def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: in
 
     bar = tqdm(total=sum(map(len, batches)), desc="evaluating", unit="net",
                disable=not progress)
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(_evaluate_group, b, runs, frames, mode): b for b in batches}
-        for future, batch in futures.items():
-            try:
-                results = future.result()
-            except Exception as exc:  # noqa: BLE001 -- a net that cannot drive: report it
-                for p in batch:
-                    rows[str(p)]["error"] = f"evaluation failed: {type(exc).__name__}: {exc}"
-                results = []
-            for path, score, mean, std, _ in results:
-                rows[path].update(score=score, mean=round(mean, 3), std=round(std, 3),
-                                  passed=score >= PASS_MARK)
-            bar.update(len(batch))
+    if scheduler is not None:
+        from coursekit.cluster import cluster_executor
+
+        with cluster_executor(scheduler) as executor:
+            rank_nets(executor, batches, rows, runs=runs, frames=frames, mode=mode, bar=bar)
+    else:
+        with ProcessPoolExecutor(max_workers=max(1, workers),
+                                 mp_context=get_context("spawn")) as executor:
+            rank_nets(executor, batches, rows, runs=runs, frames=frames, mode=mode, bar=bar)
     bar.close()
     ranked = sorted(rows.values(), key=lambda r: (r["score"] is None, -(r["score"] or 0),
                                                   r["submission"]))
@@ -112,3 +147,27 @@ def _write(rows, out: Path, mode, runs, frames) -> None:
     tmp = out / f".leaderboard.md.{os.getpid()}"
     tmp.write_text("\n".join(lines) + "\n")
     os.replace(tmp, out / "leaderboard.md")
+    _plot_scores([r["score"] for r in rows if r["score"] is not None], out, mode, runs, frames)
+
+
+def _plot_scores(scores, out: Path, mode, runs, frames) -> None:
+    """``leaderboard_scores.png``: a histogram of the scores, with the pass mark."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    if scores:
+        ax.hist(scores, bins=min(40, max(5, len(scores) // 3)), color="#4c72b0",
+                edgecolor="white")
+    ax.axvline(PASS_MARK, color="#c44e52", linestyle="--", label=f"pass mark {PASS_MARK:.0f} mph")
+    ax.set_xlabel("score (mph, the original's: median run)")
+    ax.set_ylabel("nets")
+    ax.set_title(f"DeepTraffic leaderboard: {len(scores)} nets ({runs} x {frames}, {mode} mode)")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    tmp = out / f".leaderboard_scores.png.{os.getpid()}"
+    fig.savefig(tmp, format="png")
+    plt.close(fig)
+    os.replace(tmp, out / "leaderboard_scores.png")
