@@ -200,7 +200,7 @@ class ExactRoad:
         # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
         safety_top = self._safety_top
         changing = False
-        low, high = _ROW_MARGIN, 1 - _ROW_MARGIN
+        low, high, last_top = _ROW_MARGIN, 1 - _ROW_MARGIN, PATCHES - 4
         for i, sp in enumerate(SP):
             y = Y[i] - (sp - E)
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
@@ -229,7 +229,7 @@ class ExactRoad:
                 continue
             # The car covers rows row0 .. row0 + 3; only cells on the road are written.
             safety_top[i] = k = lane_top[LANE[i]] + row0
-            if 0 <= row0 <= PATCHES - 4:  # (four stores cost less than a slice assignment)
+            if 0 <= row0 <= last_top:  # (four stores cost less than a slice assignment)
                 grid[k] = grid[k + 1] = grid[k + 2] = grid[k + 3] = sp
             elif -4 < row0 < PATCHES:
                 lo, hi = max(row0, 0), min(row0 + 3, PATCHES - 1)
@@ -242,11 +242,11 @@ class ExactRoad:
         for i, k, ai in zip(range(N_CARS), safety_top, A):
             if k < 0:
                 c = _safety(*self._safety_values(i), ai)
-            elif grid[k - 1] == 100.0 and grid[k - 2] == 100.0 and grid[k - 3] == 100.0 \
-                    and grid[k - 4] == 100.0:  # the 4 cells ahead are empty
-                c = 2.0
-            else:
+            elif grid[k - 1] < 100.0 or grid[k - 2] < 100.0 or grid[k - 3] < 100.0 \
+                    or grid[k - 4] < 100.0:  # a car ahead (empty is 100, off the road NaN)
                 c = _safety(grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4], ai)
+            else:
+                c = 2.0
             C[i] = c
             SP[i] = c * ai
             if i >= n_red:
