@@ -4,6 +4,11 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/bench_driving.py            # about a minute
     .venv/bin/python benchmarks/bench_driving.py --quick    # shorter, a smoke test
+    .venv/bin/python benchmarks/bench_driving.py --baseline DIR  # also time an older copy
+
+``--baseline DIR`` times the coursekit package found in DIR (a copy of the code before an
+optimisation) in subprocesses, alternating with this one's, and prints both ratios to
+CarRacing-v3 measured in the same run (the machine is shared and noisy).
 
 What it measures (CPU time, ``time.process_time``, and wall time; one process):
 
@@ -27,6 +32,9 @@ run say more than absolute numbers.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -146,11 +154,61 @@ def bench_car_racing(seconds: float) -> dict | None:
     return {"cpu": 10 * calls / cpu, "wall": 10 * calls / wall}
 
 
+def _in_subprocess(directory: str, what: str, seconds: float) -> dict:
+    """``bench_env`` or ``bench_vector`` of the coursekit package in ``directory``."""
+    env = dict(os.environ, PYTHONPATH=str(Path(directory).resolve()))
+    done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", what,
+                           "--seconds", str(seconds)], env=env, cwd=directory,
+                          capture_output=True, text=True, check=True)
+    return dict(json.loads(done.stdout.strip().splitlines()[-1]),
+                where=done.stderr.strip().splitlines()[-1])
+
+
+_ONE = {"env": lambda s: bench_env(s), "vector": lambda s: bench_vector(64, s)}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (a smoke test)")
+    parser.add_argument("--baseline", metavar="DIR",
+                        help="also time the coursekit package in DIR (before/after)")
+    parser.add_argument("--one", choices=sorted(_ONE), help=argparse.SUPPRESS)
+    parser.add_argument("--seconds", type=float, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.one:  # a subprocess of --baseline
+        import coursekit
+
+        print(coursekit.__file__, file=sys.stderr)
+        print(json.dumps(_ONE[args.one](args.seconds)))
+        return 0
     seconds = 0.3 if args.quick else 5.0
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"driving benchmark, {os.cpu_count()} cores, load average {load:.1f}")
+    if args.baseline:
+        # Alternate baseline and this code, twice, in fresh processes; keep each one's best.
+        here = str(Path(__file__).resolve().parents[1])
+        best = {}
+        for _ in range(2):
+            for who, directory in (("before", args.baseline), ("now", here)):
+                for what in ("env", "vector"):
+                    r = _in_subprocess(directory, what, seconds)
+                    key = (who, what)
+                    if key not in best or r["cpu"] > best[key]["cpu"]:
+                        best[key] = r
+        racing = bench_car_racing(seconds)
+        print(f"before: {best[('before', 'env')]['where']}\nnow:    {best[('now', 'env')]['where']}")
+        print(f"{'(best of 2, alternated)':40s} {'before':>10s} {'now':>10s} {'speed-up':>9s}")
+        for what, name in (("env", "DrivingEnv, 1 car, camera (steps/s CPU)"),
+                           ("vector", "VectorDrivingEnv, 64 cars (car-steps/s)")):
+            old, new = best[("before", what)]["cpu"], best[("now", what)]["cpu"]
+            print(f"{name:40s} {old:10,.0f} {new:10,.0f} {new / old:8.2f}x")
+        if racing is not None:
+            print(f"{'Gymnasium CarRacing-v3, 1 car':40s} {racing['cpu']:10,.0f}")
+            for what, target in (("env", 100), ("vector", 1000)):
+                old, new = best[("before", what)]["cpu"], best[("now", what)]["cpu"]
+                print(f"ratio to CarRacing-v3, {what:6s}: before {old / racing['cpu']:.0f}x, "
+                      f"now {new / racing['cpu']:.0f}x (target {target}x)")
+        return 0
 
     rows = [("DrivingEnv, 1 car, camera 32x64", bench_env(seconds)),
             ("VectorDrivingEnv, 64 cars, camera", bench_vector(64, seconds)),
