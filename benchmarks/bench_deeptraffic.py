@@ -18,8 +18,9 @@ What it measures
 * The full 500 x 2000 evaluation of a constant policy (action 0) in fast mode and in exact
   mode, and of the course's default network (``trained_net_default.json``, 30 inputs, fc 10,
   relu, fc 5) in fast mode. The original JavaScript takes about 245 s for the 500 x 2000
-  evaluation (about 4,000 frames/s); targets: fast mode under 2.5 s (100x), exact mode under
-  49 s (5x).
+  evaluation (about 4,000 frames/s; 170-250 s measured); targets (issue 16): fast mode at least
+  300x the original (under 0.82 s of CPU), exact mode at least 10x (under 24.5 s). The column
+  "x orig" is 245 s over the CPU time.
 * Exact check: the 500 run scores of the three fixture policies (0, 2, 3; three chains
   advancing together) against the original's, and the fast-mode scores against the original's.
   Exact mode runs a few chains on the plain-Python engine (``exact.py``); ``--numpy-chains``
@@ -53,7 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures" / "deeptraffic"
 POLICIES = {"a0_other0.json": 0, "a2_other0.json": 2, "a3_other0.json": 3}
 ORIGINAL_SECONDS = 245.0
-FAST_TARGET, EXACT_TARGET = ORIGINAL_SECONDS / 100, ORIGINAL_SECONDS / 5
+FAST_TARGET, EXACT_TARGET = ORIGINAL_SECONDS / 300, ORIGINAL_SECONDS / 10
 
 
 def no_action(inputs):
@@ -143,16 +144,17 @@ def main(argv=None) -> int:
 
     print(f"\nEvaluation {runs} runs x {frames} frames "
           f"(original: about {ORIGINAL_SECONDS:.0f} s for 500 x 2000)")
-    print(f"{'what':<34} {'score':>6} {'mean':>7} {'cpu s':>7} {'wall s':>7} {'target':>8}"
-          + (f" {'before':>7} {'speed-up':>9}" if before else ""))
+    print(f"{'what':<34} {'score':>6} {'mean':>7} {'cpu s':>7} {'wall s':>7} {'target':>8} "
+          f"{'x orig':>7}" + (f" {'before':>7} {'x orig':>7} {'speed-up':>9}" if before else ""))
     for what, target in (("fast, constant 0", FAST_TARGET), ("fast, default network", FAST_TARGET),
                          ("exact, constant 0", EXACT_TARGET)):
         score, mean, cpu, wall = now[what]
-        line = (f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.1f} {wall:>7.1f} "
-                f"{f'< {target:.1f}':>8}")
+        line = (f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.2f} {wall:>7.2f} "
+                f"{f'< {target:.2f}':>8} {ORIGINAL_SECONDS / cpu * runs * frames / 1e6:>6.0f}x")
         if before:
             old_score, _, old_cpu, _ = before[what]
-            line += f" {old_cpu:>7.1f} {old_cpu / cpu:>8.2f}x"
+            line += (f" {old_cpu:>7.2f} {ORIGINAL_SECONDS / old_cpu * runs * frames / 1e6:>6.0f}x"
+                     f" {old_cpu / cpu:>8.2f}x")
             if old_score != score:
                 line += "  SCORE CHANGED"
                 ok = False
