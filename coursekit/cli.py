@@ -42,9 +42,16 @@ def _grade(args) -> int:
                            cell_timeout=args.cell_timeout or min(120.0, args.timeout),
                            sandbox=not args.no_sandbox)
     try:
-        records = grade(args.lab, args.submissions, args.out, workers=args.workers,
-                        options=options)
-    except (FileNotFoundError, NotADirectoryError) as exc:
+        if args.scheduler:
+            from coursekit.grading.remote import grade_on_cluster
+
+            records = grade_on_cluster(args.lab, args.submissions, args.out, args.scheduler,
+                                       options=options)
+        else:
+            records = grade(args.lab, args.submissions, args.out, workers=args.workers,
+                            options=options)
+    except (FileNotFoundError, NotADirectoryError, ValueError, ImportError,
+            ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     total = sum(r["total"] for r in records)
@@ -275,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seed of the hidden checks' inputs (default: fresh each run)")
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run without bubblewrap even where it is available")
+    grade.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
     grade.set_defaults(func=_grade)
 
     _add_deeptraffic(sub)

@@ -5,16 +5,26 @@ These start real clusters of worker processes (``dask.distributed``, the extra
 """
 
 import csv
+import os
+import shutil
+import signal
+import threading
+import time
+from pathlib import Path
 
 import pytest
 import torch
 
 pytest.importorskip("distributed")
 
+from distributed import Client, LocalCluster  # noqa: E402
+
 from coursekit.cluster import cluster_executor, parse_scheduler  # noqa: E402
 from coursekit.deeptraffic import Agent, default_config  # noqa: E402
 from coursekit.deeptraffic.brain import build_network  # noqa: E402
 from coursekit.deeptraffic.leaderboard import leaderboard  # noqa: E402
+from coursekit.grading import GradeOptions, grade  # noqa: E402
+from coursekit.grading.remote import grade_bytes, grade_on_cluster  # noqa: E402
 
 
 def test_scheduler_names_are_checked():
@@ -49,3 +59,93 @@ def test_leaderboard_on_two_workers_equals_the_local_one(tmp_path):
     with (tmp_path / "cluster" / "leaderboard.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert "not a coursekit DeepTraffic net file" in rows[-1]["error"]
+
+
+# -- grading on a cluster ---------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
+# Honest, partial, crashing and hostile submissions from the grader's corpus (test_grading.py).
+CORPUS = ["correct", "partial_q1_q3_q6a", "kernel_exit_in_cell", "segfault_on_call",
+          "cheat_coursekit_value_iteration", "cheat_read_solutions", "json_not_a_notebook"]
+OPTIONS = GradeOptions(timeout=60, cell_timeout=8, memory=1024, seed=7)
+
+
+@pytest.fixture(scope="module")
+def submissions(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cluster") / "submissions"
+    folder.mkdir()
+    for name in CORPUS:
+        shutil.copy(ROOT / "tests" / "fixtures" / "lab1" / f"{name}.ipynb", folder)
+    (folder / "link_to_correct.ipynb").symlink_to(folder / "correct.ipynb")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def local_grades(submissions, tmp_path_factory):
+    out = tmp_path_factory.mktemp("local")
+    records = grade(str(SOLUTION), submissions, out, workers=2, options=OPTIONS, progress=False)
+    return out, {r["file"]: r for r in records}
+
+
+def _statuses(records):
+    return {r["file"]: (r["status"], r["total"]) for r in records}
+
+
+def test_grading_on_two_workers_gives_the_local_grades(submissions, local_grades, tmp_path):
+    local_out, local = local_grades
+    records = grade_on_cluster(str(SOLUTION), submissions, tmp_path, "local:2", options=OPTIONS,
+                               progress=False)
+    assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
+    assert _statuses(records) == _statuses(local.values())
+    assert local["correct.ipynb"]["total"] == 17.0
+    assert local["link_to_correct.ipynb"]["total"] == 0.0  # a symlink is refused, not followed
+    # The sandbox ran on the workers as it does locally, and each record says which it was.
+    assert [r["isolation"] for r in records] == [local[r["file"]]["isolation"] for r in records]
+
+
+def test_a_worker_killed_mid_batch_loses_nothing_and_a_rerun_resumes(submissions, local_grades,
+                                                                      tmp_path):
+    local_out, local = local_grades
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        killed = []
+
+        def kill_a_busy_worker():
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not killed:
+                busy = [w for w, tasks in client.processing().items() if tasks]
+                if busy:
+                    time.sleep(1.0)  # a Lab 1 submission takes several seconds: mid-task
+                    pid = client.run(os.getpid, workers=busy[:1])[busy[0]]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(busy[0])
+                time.sleep(0.1)
+
+        killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
+        killer.start()
+        records = grade_on_cluster(str(SOLUTION), submissions, tmp_path,
+                                   cluster.scheduler_address, options=OPTIONS, progress=False)
+        killer.join()
+        assert killed, "no worker was killed"
+        assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
+        assert not [r for r in records if r["status"].startswith("grader error")]
+        # An interrupted batch resumes: a re-run grades nothing that is already graded.
+        saved = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()}
+        again = grade_on_cluster(str(SOLUTION), submissions, tmp_path,
+                                 cluster.scheduler_address, options=OPTIONS, progress=False)
+        assert _statuses(again) == _statuses(records)
+        assert saved == {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()}
+
+
+def test_a_task_that_keeps_killing_workers_fails_with_its_reason():
+    with cluster_executor("local:1") as executor:
+        future = executor.submit(os._exit, 3)  # the worker process dies every time
+        with pytest.raises(Exception, match="died") as failure:
+            future.result(timeout=120)
+    assert type(failure.value).__name__ == "KilledWorker"
+
+
+def test_a_worker_with_another_version_of_the_lab_says_so(tmp_path):
+    with pytest.raises(FileNotFoundError, match="of version 0000"):
+        grade_bytes("a.ipynb", b"{}", SOLUTION.name, "0000", OPTIONS)
