@@ -98,6 +98,16 @@ def bench_nets(n: int, runs: int, work: Path) -> dict:
     return out
 
 
+def _table(title: str, runs: dict, unit: str, result: str) -> None:
+    """Wall time and throughput per setting, and whether the results equal the first's."""
+    print(f"\n{title}")
+    print(f"{'':28s} {'wall s':>8s} {unit:>8s} {'same ' + result:>16s}")
+    first = next(iter(runs.values()))[result]
+    for name, r in runs.items():
+        print(f"{name:28s} {r['wall']:8.1f} {r['rate']:8.3f} "
+              f"{'yes' if r[result] == first else 'NO':>16s}")
+
+
 def _hours(seconds: float) -> str:
     return f"{seconds / 3600:6.2f} h" if seconds >= 3600 else f"{seconds / 60:6.1f} min"
 
@@ -120,19 +130,10 @@ def main(argv=None) -> int:
         boards = bench_nets(nets, runs, Path(tmp))
     end_load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
-    print(f"\nGrading Lab 1: {notebooks} notebooks (half full marks, half partial)")
-    print(f"{'':28s} {'wall s':>8s} {'subm./s':>8s} {'same grades.csv':>16s}")
-    reference = grading["local, 1 thread"]["grades"]
-    for name, r in grading.items():
-        print(f"{name:28s} {r['wall']:8.1f} {r['rate']:8.3f} "
-              f"{'yes' if r['grades'] == reference else 'NO':>16s}")
-    print(f"\nLeaderboard: {nets} nets, exact mode, {runs} runs x 2000 frames each")
-    print(f"{'':28s} {'wall s':>8s} {'nets/s':>8s} {'same scores':>16s}")
-    ref_scores = boards["local, 1 process"]["scores"]
-    for name, r in boards.items():
-        print(f"{name:28s} {r['wall']:8.1f} {r['rate']:8.3f} "
-              f"{'yes' if r['scores'] == ref_scores else 'NO':>16s}")
-
+    _table(f"Grading Lab 1: {notebooks} notebooks (half full marks, half partial)", grading,
+           "subm./s", "grades")
+    _table(f"Leaderboard: {nets} nets, exact mode, {runs} runs x 2000 frames each", boards,
+           "nets/s", "scores")
     per_notebook = grading["LocalCluster, 1 worker"]["wall"] / notebooks
     per_net = boards["LocalCluster, 1 worker"]["wall"] / nets * FULL_FRAMES / (runs * 2000)
     print(f"\nProjection from one worker's cost per task: {per_notebook:.1f} s a notebook, "
@@ -144,8 +145,8 @@ def main(argv=None) -> int:
         print(f"{machines:9d} {_hours(COURSE_NOTEBOOKS * per_notebook / slots):>17s} "
               f"{_hours(COURSE_NETS * per_net / slots):>12s}")
     print(f"\nload average {end_load:.1f} at the end (2 cores shared: wall times are noisy)")
-    same = all(r["grades"] == reference for r in grading.values()) and \
-        all(r["scores"] == ref_scores for r in boards.values())
+    same = all(r["grades"] == grading["local, 1 thread"]["grades"] for r in grading.values()) \
+        and all(r["scores"] == boards["local, 1 process"]["scores"] for r in boards.values())
     return 0 if same else 1
 
 

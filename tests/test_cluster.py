@@ -17,14 +17,14 @@ import torch
 
 pytest.importorskip("distributed")
 
-from distributed import Client, LocalCluster  # noqa: E402
+from distributed import Client, LocalCluster
 
-from coursekit.cluster import cluster_executor, parse_scheduler  # noqa: E402
-from coursekit.deeptraffic import Agent, default_config  # noqa: E402
-from coursekit.deeptraffic.brain import build_network  # noqa: E402
-from coursekit.deeptraffic.leaderboard import leaderboard  # noqa: E402
-from coursekit.grading import GradeOptions, grade  # noqa: E402
-from coursekit.grading.remote import grade_bytes, grade_on_cluster  # noqa: E402
+from coursekit.cluster import cluster_executor, parse_scheduler
+from coursekit.deeptraffic import Agent, default_config
+from coursekit.deeptraffic.brain import build_network
+from coursekit.deeptraffic.leaderboard import leaderboard
+from coursekit.grading import GradeOptions, grade
+from coursekit.grading.remote import grade_bytes, grade_on_cluster
 
 
 def test_scheduler_names_are_checked():
@@ -68,7 +68,9 @@ SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
 # Honest, partial, crashing and hostile submissions from the grader's corpus (test_grading.py).
 CORPUS = ["correct", "partial_q1_q3_q6a", "kernel_exit_in_cell", "segfault_on_call",
           "cheat_coursekit_value_iteration", "cheat_read_solutions", "json_not_a_notebook"]
-OPTIONS = GradeOptions(timeout=60, cell_timeout=8, memory=1024, seed=7)
+# (Generous limits: none of these loops forever, and a loaded machine must not turn a slow
+# cell into a timeout in one run and not the other.)
+OPTIONS = GradeOptions(timeout=300, cell_timeout=120, memory=1024, seed=7)
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +108,7 @@ def test_grading_on_two_workers_gives_the_local_grades(submissions, local_grades
 
 def test_a_worker_killed_mid_batch_loses_nothing_and_a_rerun_resumes(submissions, local_grades,
                                                                       tmp_path):
-    local_out, local = local_grades
+    local_out, _ = local_grades
     with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         killed = []

@@ -339,7 +339,7 @@ class ExactRoad:
         cols = [lane_start + offset for offset in self._in_col_offsets]
         cells = [grid[col + floor(top + h)] for h in self._in_rows for col in cols]
         # (v != v: NaN, off the road, reads as 0; v / 100 is the same division as numpy's)
-        return np.array([[0.0 if v != v else v / 100 for v in cells]])
+        return np.array([[0.0 if v != v else v / 100 for v in cells]])  # noqa: PLR0124
 
     def _decide(self, car: int, policy) -> None:
         actions = policy(self.learning_inputs(car))
