@@ -132,12 +132,21 @@ def test_a_worker_killed_mid_batch_loses_nothing_and_a_rerun_resumes(submissions
         assert killed, "no worker was killed"
         assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
         assert not [r for r in records if r["status"].startswith("grader error")]
-        # An interrupted batch resumes: a re-run grades nothing that is already graded.
-        saved = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()}
+        # An interrupted batch resumes: a re-run grades nothing that is already graded (a
+        # symlink is judged again every time, without being read).
+        def saved():
+            return {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()
+                    if not p.name.startswith("link_")}
+
+        before = saved()
+        (tmp_path / "results" / "partial_q1_q3_q6a.json").unlink()  # as if interrupted there
         again = grade_on_cluster(str(SOLUTION), submissions, tmp_path,
                                  cluster.scheduler_address, options=OPTIONS, progress=False)
         assert _statuses(again) == _statuses(records)
-        assert saved == {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()}
+        after = saved()
+        assert after.pop("partial_q1_q3_q6a.json") and before.pop("partial_q1_q3_q6a.json")
+        assert after == before
+        assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
 
 
 def test_a_task_that_keeps_killing_workers_fails_with_its_reason():
