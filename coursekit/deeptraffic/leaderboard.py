@@ -82,6 +82,10 @@ def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: in
         raise NotADirectoryError(f"submissions folder not found: {folder}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if scheduler is not None:
+        from coursekit.cluster import parse_scheduler
+
+        parse_scheduler(scheduler)  # a bad address is an error before any work
     files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
     rows, groups = {}, {}
     for path in files:
