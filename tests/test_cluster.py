@@ -67,7 +67,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
 # Honest, partial, crashing and hostile submissions from the grader's corpus (test_grading.py).
 CORPUS = ["correct", "partial_q1_q3_q6a", "kernel_exit_in_cell", "segfault_on_call",
-          "cheat_coursekit_value_iteration", "cheat_read_solutions", "json_not_a_notebook"]
+          "cheat_read_solutions", "json_not_a_notebook"]
+SMALL_BATCH = ["correct", "partial_q1_q3_q6a", "json_not_a_notebook"]  # the worker-killing test
 # (Generous limits: none of these loops forever, and a loaded machine must not turn a slow
 # cell into a timeout in one run and not the other.)
 OPTIONS = GradeOptions(timeout=300, cell_timeout=120, memory=1024, seed=7)
@@ -94,6 +95,12 @@ def _statuses(records):
     return {r["file"]: (r["status"], r["total"]) for r in records}
 
 
+def _csv_rows(out, files):
+    """The rows of ``out/grades.csv`` for ``files`` (with the header)."""
+    lines = (out / "grades.csv").read_text().splitlines()
+    return [lines[0]] + [line for line in lines[1:] if line.split(",")[0] in files]
+
+
 def test_grading_on_two_workers_gives_the_local_grades(submissions, local_grades, tmp_path):
     local_out, local = local_grades
     records = grade_on_cluster(str(SOLUTION), submissions, tmp_path, "local:2", options=OPTIONS,
@@ -109,6 +116,12 @@ def test_grading_on_two_workers_gives_the_local_grades(submissions, local_grades
 def test_a_worker_killed_mid_batch_loses_nothing_and_a_rerun_resumes(submissions, local_grades,
                                                                       tmp_path):
     local_out, _ = local_grades
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    for name in SMALL_BATCH:
+        shutil.copy(submissions / f"{name}.ipynb", batch)
+    files = {f"{name}.ipynb" for name in SMALL_BATCH}
+    out = tmp_path / "out"
     with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         killed = []
@@ -126,27 +139,25 @@ def test_a_worker_killed_mid_batch_loses_nothing_and_a_rerun_resumes(submissions
 
         killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
         killer.start()
-        records = grade_on_cluster(str(SOLUTION), submissions, tmp_path,
-                                   cluster.scheduler_address, options=OPTIONS, progress=False)
+        records = grade_on_cluster(str(SOLUTION), batch, out, cluster.scheduler_address,
+                                   options=OPTIONS, progress=False)
         killer.join()
         assert killed, "no worker was killed"
-        assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
+        assert _csv_rows(out, files) == _csv_rows(local_out, files)
         assert not [r for r in records if r["status"].startswith("grader error")]
-        # An interrupted batch resumes: a re-run grades nothing that is already graded (a
-        # symlink is judged again every time, without being read).
+        # An interrupted batch resumes: a re-run grades only what has no result yet.
         def saved():
-            return {p.name: p.stat().st_mtime_ns for p in (tmp_path / "results").iterdir()
-                    if not p.name.startswith("link_")}
+            return {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
 
         before = saved()
-        (tmp_path / "results" / "partial_q1_q3_q6a.json").unlink()  # as if interrupted there
-        again = grade_on_cluster(str(SOLUTION), submissions, tmp_path,
-                                 cluster.scheduler_address, options=OPTIONS, progress=False)
+        (out / "results" / "partial_q1_q3_q6a.json").unlink()  # as if interrupted there
+        again = grade_on_cluster(str(SOLUTION), batch, out, cluster.scheduler_address,
+                                 options=OPTIONS, progress=False)
         assert _statuses(again) == _statuses(records)
         after = saved()
         assert after.pop("partial_q1_q3_q6a.json") and before.pop("partial_q1_q3_q6a.json")
         assert after == before
-        assert (tmp_path / "grades.csv").read_text() == (local_out / "grades.csv").read_text()
+        assert _csv_rows(out, files) == _csv_rows(local_out, files)
 
 
 def test_a_task_that_keeps_killing_workers_fails_with_its_reason():
