@@ -39,14 +39,15 @@ import torch
 
 from coursekit.deeptraffic import Agent, default_config
 from coursekit.deeptraffic.brain import build_network
-from coursekit.deeptraffic.leaderboard import leaderboard
+from coursekit.deeptraffic.leaderboard import evaluate_group, leaderboard
 from coursekit.grading import GradeOptions, grade
 from coursekit.grading.remote import grade_on_cluster
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
 PARTIAL = ROOT / "tests" / "fixtures" / "lab1" / "partial_q1_q3_q6a.ipynb"
-OPTIONS = GradeOptions(timeout=120, cell_timeout=30, memory=1024, seed=0)
+# Generous limits: on a loaded machine a slow cell must not time out in one run only.
+OPTIONS = GradeOptions(timeout=900, cell_timeout=600, memory=1024, seed=0)
 COURSE_NOTEBOOKS, COURSE_NETS, FULL_FRAMES = 2000, 1000, 500 * 2000
 
 
@@ -74,7 +75,8 @@ def bench_grading(n: int, work: Path) -> dict:
         out = work / f"grades-{len(runs)}"
         records, wall, _ = _timed(lambda r=run, o=out: r(o))
         runs[name] = {"wall": wall, "rate": n / wall,
-                      "grades": (out / "grades.csv").read_text(), "total": len(records)}
+                      "grades": (out / "grades.csv").read_text(), "total": len(records),
+                      "task": sum(r["seconds"] for r in records) / len(records)}
     return runs
 
 
@@ -95,6 +97,10 @@ def bench_nets(n: int, runs: int, work: Path) -> dict:
         folder = work / f"board-{len(out)}"
         rows, wall, _ = _timed(lambda k=kwargs, f=folder: leaderboard(subs, f, **settings, **k))
         out[name] = {"wall": wall, "rate": n / wall, "scores": [r["score"] for r in rows]}
+    # The cost of one net's evaluation itself (CPU, in this process), for the projection.
+    nets = [(p.name, p.read_bytes()) for p in sorted(subs.iterdir())]
+    _, _, cpu = _timed(lambda: evaluate_group(nets, runs, 2000, "exact"))
+    out["task"] = cpu / n
     return out
 
 
@@ -106,6 +112,10 @@ def _table(title: str, runs: dict, unit: str, result: str) -> None:
     for name, r in runs.items():
         print(f"{name:28s} {r['wall']:8.1f} {r['rate']:8.3f} "
               f"{'yes' if r[result] == first else 'NO':>16s}")
+        if r[result] != first:  # show what differs
+            for a, b in zip(str(first).splitlines(), str(r[result]).splitlines()):
+                if a != b:
+                    print(f"    {a}\n != {b}")
 
 
 def _hours(seconds: float) -> str:
@@ -128,17 +138,19 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="coursekit-bench-cluster-") as tmp:
         grading = bench_grading(notebooks, Path(tmp))
         boards = bench_nets(nets, runs, Path(tmp))
+        net_task = boards.pop("task")
     end_load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
     _table(f"Grading Lab 1: {notebooks} notebooks (half full marks, half partial)", grading,
            "subm./s", "grades")
     _table(f"Leaderboard: {nets} nets, exact mode, {runs} runs x 2000 frames each", boards,
            "nets/s", "scores")
-    per_notebook = grading["LocalCluster, 1 worker"]["wall"] / notebooks
-    per_net = boards["LocalCluster, 1 worker"]["wall"] / nets * FULL_FRAMES / (runs * 2000)
-    print(f"\nProjection from one worker's cost per task: {per_notebook:.1f} s a notebook, "
-          f"{per_net:.0f} s a net at the full protocol (500 x 2000, exact), "
-          f"{args.cores} cores per machine, one task per core")
+    per_notebook = grading["LocalCluster, 1 worker"]["task"]
+    per_net = net_task * FULL_FRAMES / (runs * 2000)
+    print(f"\nProjection from the measured cost of a task: {per_notebook:.1f} s a notebook (its "
+          f"sandbox's wall time on one worker), {per_net:.1f} s of CPU a net at the full "
+          f"protocol (500 x 2000, exact, {nets} nets simulated together), {args.cores} cores "
+          "per machine, one task per core, no scheduling overhead")
     print(f"{'machines':>9s} {f'{COURSE_NOTEBOOKS:,} notebooks':>17s} {f'{COURSE_NETS:,} nets':>12s}")
     for machines in (1, 2, 4, 8, 16, 32, 64):
         slots = machines * args.cores
