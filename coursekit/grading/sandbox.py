@@ -20,6 +20,8 @@ worker's events come back through a file outside the sandbox.
 from __future__ import annotations
 
 import ast
+import contextlib
+import fcntl
 import functools
 import json
 import os
@@ -168,6 +170,33 @@ def _environment(home: str) -> dict:
 
 
 _uid_counter = iter(range(10**9))
+_UIDS = 4000  # sandbox users 61000 .. 64999
+
+
+@contextlib.contextmanager
+def _private_uid():
+    """A sandbox uid that no other sandbox on this machine uses now, held by a lock file.
+
+    Several grader processes may share a machine (a cluster runs one per core), and two
+    sandboxes under the same uid would share its process limit and could signal each other.
+    """
+    folder = Path(tempfile.gettempdir()) / "coursekit-sandbox-uids"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    start = next(_uid_counter) + os.getpid()
+    for k in range(_UIDS):
+        n = (start + k) % _UIDS
+        fd = os.open(folder / f"{n}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        try:
+            yield 61000 + n
+        finally:
+            os.close(fd)  # (closing releases the lock)
+        return
+    raise RuntimeError(f"all {_UIDS} sandbox uids are in use on this machine")
 
 
 def run_in_sandbox(cells, requests, guards, options: GradeOptions, timeout: float | None = None):
@@ -177,7 +206,8 @@ def run_in_sandbox(cells, requests, guards, options: GradeOptions, timeout: floa
     timeout = options.timeout if timeout is None else timeout
     if options.scratch:
         Path(options.scratch).mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="coursekit-grade-", dir=options.scratch) as tmp:
+    with tempfile.TemporaryDirectory(prefix="coursekit-grade-", dir=options.scratch) as tmp, \
+            (_private_uid() if sandboxed else contextlib.nullcontext()) as uid:
         work = Path(tmp) / "work"
         work.mkdir()
         os.chmod(tmp, 0o755)
@@ -185,7 +215,7 @@ def run_in_sandbox(cells, requests, guards, options: GradeOptions, timeout: floa
         home = "/tmp" if sandboxed else str(Path(tmp) / "home")
         limits = {"memory_mb": options.memory, "cpu_seconds": int(timeout) + 5,
                   "processes": options.processes, "file_mb": options.file_mb,
-                  "uid": 61000 + next(_uid_counter) % 4000 if sandboxed else None}
+                  "uid": uid}
         job = {"cells": cells, "requests": requests, "guards": guards, "limits": limits,
                "views": lab_views(), "cell_timeout": options.cell_timeout,
                "workdir": "/grading/work" if sandboxed else str(work)}
