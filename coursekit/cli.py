@@ -42,9 +42,16 @@ def _grade(args) -> int:
                            cell_timeout=args.cell_timeout or min(120.0, args.timeout),
                            sandbox=not args.no_sandbox)
     try:
-        records = grade(args.lab, args.submissions, args.out, workers=args.workers,
-                        options=options)
-    except (FileNotFoundError, NotADirectoryError) as exc:
+        if args.scheduler:
+            from coursekit.grading.remote import grade_on_cluster
+
+            records = grade_on_cluster(args.lab, args.submissions, args.out, args.scheduler,
+                                       options=options)
+        else:
+            records = grade(args.lab, args.submissions, args.out, workers=args.workers,
+                            options=options)
+    except (FileNotFoundError, NotADirectoryError, ValueError, ImportError,
+            ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     total = sum(r["total"] for r in records)
@@ -149,13 +156,17 @@ def _deeptraffic_train(args) -> int:
     return 0
 
 
+_SCHEDULER_HELP = ("run on a Dask cluster: tcp://HOST:8786 (a running `dask scheduler`) or "
+                   "local:N (N worker processes on this machine); needs coursekit[cluster]")
+
+
 def _deeptraffic_leaderboard(args) -> int:
     from coursekit.deeptraffic.leaderboard import leaderboard
 
     try:
         rows = leaderboard(args.submissions, args.out, mode=args.mode, runs=args.runs,
-                           frames=args.frames, workers=args.workers)
-    except (ValueError, NotADirectoryError) as exc:
+                           frames=args.frames, workers=args.workers, scheduler=args.scheduler)
+    except (ValueError, NotADirectoryError, ImportError, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     ranked = [r for r in rows if r["score"] is not None]
@@ -235,6 +246,7 @@ def _add_deeptraffic(sub) -> None:
     lb.add_argument("--runs", type=int, default=500, help="runs (default 500)")
     lb.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
     lb.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    lb.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
     lb.set_defaults(func=_deeptraffic_leaderboard)
 
 
@@ -270,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seed of the hidden checks' inputs (default: fresh each run)")
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run without bubblewrap even where it is available")
+    grade.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
     grade.set_defaults(func=_grade)
 
     _add_deeptraffic(sub)
