@@ -254,16 +254,21 @@ class Question:
     message. ``forbid`` lists coursekit functions the answer must not call (dotted names).
     ``partial``: points in proportion to the cases passed, else all or nothing. ``cell``: the
     id of the answer cell, if not ``qid`` (two questions can judge the same answer).
+    ``harness``: a module-level function ``harness(answer, *args, **kwargs) -> plain data``
+    that calls a function answer on a case where the answer runs (e.g. building torch
+    networks from the case's data and returning what the answer did to them); the
+    reference goes through the same harness in the grader's process.
     """
 
     def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
-                 partial=True, judge=None, where=None, title="", cell=None):
+                 partial=True, judge=None, where=None, title="", cell=None, harness=None):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
         self.id, self.name, self.points, self.reference = qid, name, float(points), reference
         self.kind, self.forbid, self.atol, self.partial = kind, list(forbid), atol, partial
         self.judge, self.where, self.title = judge, where, title
         self.cell = cell or qid
+        self.harness = harness
         self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
         self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
 
@@ -286,13 +291,26 @@ class Question:
             message = (f"not answered yet: set {self.name}" if got is None
                        else self.reference(got, *case.args, **case.kwargs))
         else:
-            expected = self.reference(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
+            expected = self.call(self.reference, case)
             if self.judge is not None:
                 message = self.judge(case, expected, got)
             else:
                 where = self.where(case) if self.where else None
                 message = compare(expected, got, self.atol, where)
         return Outcome(message is None, message or "passed", case.description)
+
+    def call(self, answer, case: Case):
+        """A function answer called on a case (through the harness, if any)."""
+        args, kwargs = copy.deepcopy(case.args), copy.deepcopy(case.kwargs)
+        if self.harness is not None:
+            return self.harness(answer, *args, **kwargs)
+        return answer(*args, **kwargs)
+
+    @property
+    def harness_name(self) -> str | None:
+        """``module:function`` of the harness, for the grader's kernel."""
+        h = self.harness
+        return None if h is None else f"{h.__module__}:{h.__qualname__}"
 
     def score(self, outcomes: list[Outcome]) -> float:
         if not outcomes:
@@ -419,7 +437,7 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
             if not callable(answer):
                 return Outcome(False, f"expected a function, got {type(answer).__name__}",
                                case.description)
-            got = answer(*copy.deepcopy(case.args), **copy.deepcopy(case.kwargs))
+            got = q.call(answer, case)
         got = decode(encode(got))  # exactly what the grader will see
     except NotImplementedError:
         return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "

@@ -217,6 +217,19 @@ def case(namespace: dict, request_json: str, nonce: str) -> None:
     _entry[1](namespace, request_json, nonce)
 
 
+def _lab_harness(name: str | None):
+    """The lab's own caller of a function answer (``module:function`` of a lab view, named by
+    the grader's request, :attr:`coursekit.checking.Question.harness`), or None."""
+    if not name:
+        return None
+    import importlib
+
+    module, _, attr = name.partition(":")
+    if not module.startswith("coursekit.labs."):
+        raise ValueError(f"not a lab harness: {name!r}")
+    return getattr(importlib.import_module(module), attr)
+
+
 def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
     from IPython.display import display
 
@@ -235,7 +248,9 @@ def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
                     raise TypeError(f"{name} is a {type(target).__name__}, not a function")
                 with _Pause():
                     case = Case.from_data(request["case"])
-                target = target(*case.args, **case.kwargs)
+                    call = _lab_harness(request.get("harness"))
+                target = call(target, *case.args, **case.kwargs) if call else \
+                    target(*case.args, **case.kwargs)
             with _Pause():
                 reply["result"] = encode(target)
     except NotImplementedError:

@@ -132,7 +132,7 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         public = q.cases()
         for i, case in enumerate(q.cases(rng)):
             requests.append({"question": qid, "name": q.name, "kind": q.kind,
-                             "case": case.to_data()})
+                             "case": case.to_data(), "harness": q.harness_name})
             cases.append((qid, case, i >= len(public)))
     guards = sorted({d for q in lab.questions.values() for d in q.forbid})
     started = time_now()

@@ -1,11 +1,26 @@
 """Lab 4, end-to-end driving: reference answers, checks and judges.
 
-Students import ``check`` from here (``check("q1", flip_batch)``). The code questions (q1-q6)
-are exact numpy functions on given inputs: PilotNet's data tricks, DAgger's aggregation, the
-DQN's action map, the REINFORCE loss and the DDPG actor loss. The trained policies (q7, q8)
-come back from the student's kernel as data (network config and weights, never code,
-``coursekit.checking``'s ``"__driving_policy__"``) and the grader drives them itself on the 8
-held-out tracks (seeds 1_000_000..1_000_007), one lap from the start line.
+Students import ``check`` from here (``check("q3", cloning_step)``). The questions:
+
+* q1, q2: PilotNet's data tricks (flips, side cameras), exact numpy functions;
+* q3 to q6b: the learners' cores, the functions the trainers of ``coursekit.driving.agents``
+  call: the behavioural-cloning step, the DQN update, the REINFORCE loss and the DDPG critic
+  and actor updates. Their references are the package's own (``cloning_step``,
+  ``dqn_update``, ``reinforce_loss``, ``ddpg_critic_update``, ``ddpg_actor_update``). A case
+  is plain data: small networks (config and weights), a batch, gamma, a learning rate. A
+  *harness* (run where the answer runs, the student's kernel) builds the networks, gives
+  them stale gradients (as after an earlier step), an SGD optimiser, calls the answer and
+  returns what it did: the loss it returned and every network's parameters afterwards (for
+  the REINFORCE loss: its value and its gradient with respect to the log-probabilities). The
+  grader compares that with the same harness run on the reference in its own process.
+* q7, q8: the trained policies come back from the student's kernel as data (network config
+  and weights, never code, ``coursekit.checking``'s ``"__driving_policy__"``) and the grader
+  drives them itself on the 8 held-out tracks (seeds 1_000_000..1_000_007), one lap from the
+  start line.
+
+Failure messages name the mistake when the answer matches a typical wrong variant (the
+cameras interleaved, no target network, a squared error instead of Huber, a missing tanh,
+...), without showing a case's inputs.
 """
 
 from __future__ import annotations
@@ -14,20 +29,23 @@ import hashlib
 
 import numpy as np
 
-from coursekit.checking import Case, Lab
+from coursekit.checking import Case, Lab, compare
 
 lab = Lab("lab4_driving")
 check = lab.check
 
 #: What the answers must not call: coursekit's own versions of the same pieces.
 FORBID = [f"coursekit.driving.agents.{module}.{name}" for module, names in {
-    "cloning": ("make_dataset", "aggregate"),
+    "cloning": ("make_dataset", "cloning_loss", "cloning_step"),
+    "dqn": ("dqn_loss", "dqn_update"),
     "reinforce": ("rewards_to_go", "reinforce_loss"),
-    "ddpg": ("actor_loss",)}.items() for name in names]
+    "ddpg": ("critic_loss", "actor_loss", "ddpg_critic_update", "ddpg_actor_update"),
+}.items() for name in names]
 
-STEERING = (-0.7, -0.3, 0.0, 0.3, 0.7)
 HELDOUT = 8  # tracks the grader drives on
 PASS_LAPS = 6  # full laps needed out of HELDOUT
+LR = 0.1  # the harness's SGD learning rate
+STALE_GRAD = 0.5  # every parameter's gradient before the answer runs, as after an earlier step
 
 
 # -- q1, q2: PilotNet's data tricks ---------------------------------------------------------------
@@ -52,6 +70,40 @@ def _():
     ]
 
 
+def _interleaved(images, steering, correction):
+    images, steering = np.asarray(images), np.asarray(steering)
+    m, _, h, w = images.shape
+    labels = np.stack([steering - correction, steering, steering + correction], axis=1)
+    return images.reshape(3 * m, h, w), np.clip(labels.reshape(-1), -1, 1)
+
+
+def _unclipped(images, steering, correction):
+    x, _ = q2.reference(images, steering, correction)
+    s = np.asarray(steering)
+    return x, np.concatenate([s - correction, s, s + correction])
+
+
+def diagnose(q, diagnoses, judge=None):
+    """Give question ``q`` a judge: the comparison's message (or ``judge``'s), or, if the
+    answer is what one of the typical wrong ``diagnoses`` [(wrong function, message)] gives
+    on this case, that message."""
+    def differ(case, expected, got):
+        return judge(case, expected, got) if judge else compare(expected, got, q.atol)
+
+    def run(case, expected, got):
+        message = differ(case, expected, got)
+        if message is None:
+            return None
+        for wrong, hint in diagnoses:
+            try:
+                if differ(case, q.call(wrong, case), got) is None:
+                    return hint
+            except Exception:  # noqa: BLE001 - a variant that does not apply to this case
+                continue
+        return message
+    q.judge = run
+
+
 @lab.question("q2", name="side_cameras", points=2, forbid=FORBID, atol=1e-6,
               title="Side cameras with a steering correction")
 def q2(images, steering, correction):
@@ -67,100 +119,481 @@ def _():
     return [
         Case(_images(rng, 1, 3), np.array([0.1]), 0.25,
              description="one sample: left -0.15, centre 0.1, right 0.35"),
+        Case(_images(rng, 3, 3), np.array([0.1, 0.2, 0.3]), 0.25,
+             description="3 samples: the 3 left images first (commands -0.15, -0.05, 0.05), "
+                         "then the 3 centre ones, then the 3 right ones"),
         Case(_images(rng, 2, 3), np.array([0.9, -0.9]), 0.25,
              description="commands stay in [-1, 1]"),
         Case(_images(rng, 6, 3), rng.uniform(-1, 1, 6), 0.2, description="6 random samples"),
     ]
 
 
-# -- q3: DAgger ---------------------------------------------------------------------------------
-@lab.question("q3", name="aggregate", points=1, forbid=FORBID, atol=0,
-              title="DAgger's aggregation")
-def q3(images, steering, new_images, new_steering):
-    return (np.concatenate([images, new_images]),
-            np.concatenate([steering, new_steering]))
+diagnose(q2, [
+    (_interleaved, "the cameras are interleaved (sample 0 left, centre, right, then sample 1, "
+                   "...): return all the left images first, then all the centre ones, then "
+                   "the right ones"),
+    (_unclipped, "the commands are not clipped to [-1, 1]"),
+])
 
 
-@q3.public_cases
+# -- the harness of the learners' questions ----------------------------------------------------
+def network_data(net) -> dict:
+    """A network as plain data: its config and weights (what a case carries)."""
+    from coursekit.driving.agents.networks import network_config
+
+    return {"network": network_config(net),
+            "state_dict": {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}}
+
+
+def random_network(rng, kind="mlp", **config) -> dict:
+    """The plain data of a network with random weights drawn from ``rng`` (for cases)."""
+    import torch
+
+    from coursekit.driving.agents.networks import build_network
+
+    net = build_network({"kind": kind, **config})
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.as_tensor(rng.normal(0, 0.5, size=tuple(p.shape)),
+                                    dtype=torch.float32))
+    return network_data(net)
+
+
+def _build(data):
+    import torch
+
+    from coursekit.driving.agents.networks import build_network
+
+    net = build_network(data["network"])
+    net.load_state_dict({k: torch.as_tensor(np.asarray(v, dtype=np.float32))
+                         for k, v in data["state_dict"].items()})
+    for p in net.parameters():  # stale gradients: an update must start from zero
+        p.grad = torch.full_like(p, STALE_GRAD)
+    return net
+
+
+def _tensors(batch):
+    import torch
+
+    return tuple(torch.as_tensor(np.asarray(x)) for x in batch)
+
+
+def _parameters(net) -> dict:
+    return {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
+
+
+def _loss(value, name):
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        if value.numel() != 1:
+            raise TypeError(f"{name} must return the loss, one number; got a tensor of shape "
+                            f"{tuple(value.shape)}")
+        return float(value.detach())
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
+        return float(value)
+    raise TypeError(f"{name} must return the loss as a float, got {type(value).__name__}")
+
+
+def run_update(answer, nets: dict, trained: str, batch, *extra):
+    """The harness of the update questions: build ``nets`` (name -> network data, in the
+    answer's argument order), an SGD optimiser of ``nets[trained]`` after it, call
+    ``answer(*nets, optimiser, batch, *extra)`` and return the loss and every network's
+    parameters afterwards. A batch that is a single array is passed as one tensor."""
+    import torch
+
+    built = {name: _build(data) for name, data in nets.items()}
+    if isinstance(batch, (tuple, list)):
+        batch = _tensors(batch)
+    else:
+        batch = torch.as_tensor(np.asarray(batch))
+    optimiser = torch.optim.SGD(built[trained].parameters(), lr=LR)
+    loss = _loss(answer(*built.values(), optimiser, batch, *extra),
+                 getattr(answer, "__name__", "the function"))
+    return {"loss": loss, **{name: _parameters(net) for name, net in built.items()}}
+
+
+def _judge_update(case, expected, got, atol=1e-5):
+    """The loss first, then each network's parameters, in words."""
+    if not isinstance(got, dict) or "loss" not in got:
+        return "expected the loss and the updated networks"
+    message = compare(expected["loss"], got["loss"], atol)
+    if message:
+        return f"the loss it returns: {message} (return the loss before the step, a float)"
+    for name in expected:
+        if name == "loss":
+            continue
+        for key, value in expected[name].items():
+            message = compare(value, (got.get(name) or {}).get(key), atol)
+            if message:
+                return f"{name}'s {key} after the update: {message}"
+    return None
+
+
+def _update_question(qid, name, points, reference, title, diagnoses, harness=None):
+    q = lab.question(qid, name=name, points=points, forbid=FORBID, atol=1e-5, title=title,
+                     harness=harness or run_update_case)(reference)
+    diagnose(q, diagnoses, _judge_update)
+    return q
+
+
+def run_update_case(answer, problem: dict):
+    """The harness of q3, q4, q6a, q6b: a case is one ``problem`` dict (nets, trained,
+    batch, extra) for :func:`run_update`."""
+    return run_update(answer, problem["nets"], problem["trained"], problem["batch"],
+                      *problem.get("extra", ()))
+
+
+# -- q3: behavioural cloning ----------------------------------------------------------------------
+# the harness passes the batch as one tuple: cloning_step takes (net, optimiser, images,
+# commands), so q3's answers are called through a small adapter of the same harness
+def _unpack(step):
+    def update(net, optimiser, batch):
+        return step(net, optimiser, *batch)
+    update.__name__ = getattr(step, "__name__", "cloning_step")
+    return update
+
+
+def run_cloning_case(answer, problem: dict):
+    """q3's harness: :func:`run_update` with the batch spread into (images, commands)."""
+    return run_update_case(_unpack(answer), problem)
+
+
+def _cloning_reference(net, optimiser, images, commands):
+    from coursekit.driving.agents import cloning_step
+
+    return cloning_step(net, optimiser, images, commands)
+
+
+def _cloning_no_zero_grad(net, optimiser, images, commands):
+    loss = ((net(images)[:, 0] - commands) ** 2).mean()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+def _cloning_broadcast(net, optimiser, images, commands):
+    loss = ((net(images) - commands) ** 2).mean()  # (B, 1) - (B,) -> (B, B)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+def _cloning_sum(net, optimiser, images, commands):
+    loss = ((net(images)[:, 0] - commands) ** 2).sum()
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+NO_ZERO_GRAD = ("the gradients of an earlier step were kept: call optimiser.zero_grad() "
+                "before loss.backward()")
+
+_update_question("q3", "cloning_step", 2, _cloning_reference,
+                 "The behavioural-cloning training step", harness=run_cloning_case,
+                 diagnoses=[
+                     (_cloning_no_zero_grad, NO_ZERO_GRAD),
+                     (_cloning_broadcast, "net(images) has shape (B, 1) and the commands (B,): "
+                      "their difference broadcasts to (B, B); use net(images)[:, 0]"),
+                     (_cloning_sum, "the loss is a sum over the batch; the mean squared error "
+                      "is its mean"),
+                 ])
+
+
+def cloning_problem(rng, batch: int, kind="mlp") -> dict:
+    """A q3 case's data: a small network and ``batch`` uint8 images with commands."""
+    if kind == "mlp":
+        net = random_network(rng, "mlp", inputs=6, outputs=1, hidden=[5],
+                             input_scale=1 / 255)
+        images = rng.integers(0, 256, size=(batch, 2, 3))
+    else:
+        net = random_network(rng, "pilotnet", height=29, width=29, channels=[2, 2, 2, 2],
+                             hidden=[3])
+        images = rng.integers(0, 256, size=(batch, 29, 29))
+    return {"nets": {"net": net}, "trained": "net",
+            "batch": (images.astype(np.uint8), rng.uniform(-1, 1, batch).astype(np.float32))}
+
+
+@lab["q3"].public_cases
 def _():
     rng = np.random.default_rng(3)
     return [
-        Case(_images(rng, 3), rng.uniform(-1, 1, 3), _images(rng, 2), rng.uniform(-1, 1, 2),
-             description="3 old and 2 new samples: 5, the old first"),
-        Case(_images(rng, 1), np.zeros(1), _images(rng, 4), np.ones(4),
-             description="1 old and 4 new"),
+        Case(cloning_problem(rng, 1), description="one 2 x 3 image, an MLP"),
+        Case(cloning_problem(rng, 8), description="8 images, an MLP"),
+        Case(cloning_problem(rng, 4, "pilotnet"), description="4 camera images of 29 x 29, "
+             "a tiny PilotNet"),
     ]
 
 
-# -- q4: DQN's discrete actions -------------------------------------------------------------------
-@lab.question("q4", name="steering_of", points=1, forbid=FORBID, atol=1e-12,
-              title="DQN: from Q-values to steering")
-def q4(q_values):
-    return np.asarray(STEERING)[np.argmax(np.asarray(q_values), axis=1)]
+# -- q4: DQN ------------------------------------------------------------------------------------
+def _dqn_reference(q_net, target_net, optimiser, batch, gamma):
+    from coursekit.driving.agents import dqn_update
+
+    return dqn_update(q_net, target_net, optimiser, batch, gamma)
 
 
-@q4.public_cases
+def _dqn_variant(use_target=True, huber=True, terminal=True, zero_grad=True, best=True):
+    import torch
+    import torch.nn.functional as F
+
+    def update(q_net, target_net, optimiser, batch, gamma):
+        s, a, r, s2, term = batch
+        with torch.no_grad():
+            nq = (target_net if use_target else q_net)(s2)
+            nxt = nq.max(dim=1).values if best else nq.gather(1, a[:, None])[:, 0]
+            y = r + gamma * (1 - term if terminal else 1) * nxt
+        q = q_net(s).gather(1, a[:, None])[:, 0]
+        loss = F.smooth_l1_loss(q, y) if huber else F.mse_loss(q, y)
+        if zero_grad:
+            optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return loss.item()
+    return update
+
+
+_update_question("q4", "dqn_update", 3, _dqn_reference,
+                 "The DQN update: TD target with a target network, Huber loss", [
+                     (_dqn_variant(use_target=False), "the targets come from q_net: compute "
+                      "max_a' Q(s', a') with target_net"),
+                     (_dqn_variant(huber=False), "a squared error: DQN's loss is the Huber "
+                      "loss (F.smooth_l1_loss), linear for errors above 1"),
+                     (_dqn_variant(terminal=False), "the targets bootstrap after the car left "
+                      "the road: multiply the next value by (1 - terminal)"),
+                     (_dqn_variant(best=False), "the target uses Q(s', a) of the action "
+                      "taken: it is the max over the next actions"),
+                     (_dqn_variant(zero_grad=False), NO_ZERO_GRAD),
+                 ])
+
+
+def dqn_problem(rng, batch: int, inputs: int = 3, actions: int = 5, terminal: float = 0.3,
+                reward_scale: float = 3.0) -> dict:
+    """A q4 case's data: a Q-network, a different target network and a replayed batch."""
+    net = lambda: random_network(rng, "mlp", inputs=inputs, outputs=actions, hidden=[6])
+    return {"nets": {"q_net": net(), "target_net": net()}, "trained": "q_net",
+            "batch": (rng.normal(size=(batch, inputs)).astype(np.float32),
+                      rng.integers(0, actions, batch).astype(np.int64),
+                      (reward_scale * rng.normal(size=batch)).astype(np.float32),
+                      rng.normal(size=(batch, inputs)).astype(np.float32),
+                      (rng.random(batch) < terminal).astype(np.float32)),
+            "extra": (float(rng.uniform(0.8, 0.99)),)}
+
+
+@lab["q4"].public_cases
 def _():
     rng = np.random.default_rng(4)
+    one = dqn_problem(rng, 1, terminal=0.0, reward_scale=0.1)
+    some = dqn_problem(rng, 6, reward_scale=0.3)
+    some["batch"][4][:] = [0, 1, 0, 0, 1, 0]
+    ended = dqn_problem(rng, 4, terminal=1.0)
     return [
-        Case(np.array([[0.0, 0.0, 1.0, 0.0, 0.0], [5.0, 0.0, 0.0, 0.0, 0.0]]),
-             description="the best actions 2 and 0: steering 0 and -0.7"),
-        Case(np.array([[1.0, 1.0, 0.0, 0.0, 3.0]]), description="action 4: hard left, 0.7"),
-        Case(rng.normal(size=(16, 5)), description="16 random cars"),
+        Case(one, description="one transition, small errors"),
+        Case(some, description="6 transitions, two of them ending off the road"),
+        Case(ended, description="4 transitions that all end off the road: the targets are "
+                                "the rewards"),
+        Case(dqn_problem(rng, 16, reward_scale=5.0), description="16 transitions with errors "
+             "above 1 (where Huber and the squared error differ)"),
     ]
 
 
 # -- q5: REINFORCE ------------------------------------------------------------------------------
-@lab.question("q5", name="reinforce_loss", points=2, forbid=FORBID, atol=1e-8,
-              title="The REINFORCE loss with reward-to-go and a baseline")
-def q5(log_probs, rewards, gamma):
-    rewards = np.asarray(rewards, dtype=float)
-    returns = np.zeros_like(rewards)
-    running = 0.0
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + gamma * running
-        returns[t] = running
-    return float(-np.mean(np.asarray(log_probs) * (returns - returns.mean())))
+def run_reinforce_case(answer, log_prob, rewards, mask, gamma):
+    """q5's harness: the loss's value and its gradient with respect to ``log_prob``."""
+    import torch
+
+    lp = torch.tensor(np.asarray(log_prob, dtype=np.float32), requires_grad=True)
+    loss = answer(lp, torch.as_tensor(np.asarray(rewards, dtype=np.float32)),
+                  torch.as_tensor(np.asarray(mask, dtype=bool)), gamma)
+    if not isinstance(loss, torch.Tensor) or loss.numel() != 1 or not loss.requires_grad:
+        raise TypeError("reinforce_loss must return the loss as a torch scalar computed from "
+                        "log_prob (its gradient is what trains the policy)")
+    loss.backward()
+    return float(loss.detach()), lp.grad.numpy().copy()
 
 
-@q5.public_cases
+def _reinforce_variant(baseline=True, normalise=True, to_go=True, masked=True):
+    import torch
+
+    from coursekit.driving.agents.reinforce import rewards_to_go
+
+    def loss(log_prob, rewards, mask, gamma):
+        m = mask.float() if masked else torch.ones_like(log_prob)
+        r = rewards * m
+        g = rewards_to_go(r, gamma) if to_go else rewards_to_go(r, gamma)[:1].expand_as(r)
+        adv = g - ((g * m).sum(1, keepdim=True) / m.sum(1, keepdim=True).clamp(min=1)
+                   if baseline else 0)
+        adv = adv * m
+        n = m.sum().clamp(min=1)
+        if normalise:
+            adv = adv / ((adv.pow(2).sum() / n).sqrt() + 1e-8)
+        return -(log_prob * adv * m).sum() / n
+    return loss
+
+
+def _reinforce_reference(log_prob, rewards, mask, gamma):
+    from coursekit.driving.agents import reinforce_loss
+
+    return reinforce_loss(log_prob, rewards, mask, gamma)
+
+
+_q5 = lab.question("q5", name="reinforce_loss", points=2, forbid=FORBID, atol=1e-5,
+                   title="The REINFORCE loss with reward-to-go and a baseline",
+                   harness=run_reinforce_case)(_reinforce_reference)
+
+
+def _judge_reinforce(case, expected, got):
+    if not isinstance(got, (tuple, list)) or len(got) != 2:
+        return "expected the loss and its gradient"
+    message = compare(expected[0], got[0], 1e-5)
+    if message:
+        return f"the loss: {message}"
+    message = compare(expected[1], got[1], 1e-5)
+    return f"the gradient with respect to log_prob: {message}" if message else None
+
+
+diagnose(_q5, [
+    (_reinforce_variant(to_go=False), "every step is weighted by the whole episode's return: "
+     "use the reward-to-go G_t, the rewards from step t on"),
+    (_reinforce_variant(baseline=False), "no baseline: subtract b_t, the mean of G_t over the "
+     "cars still driving at step t"),
+    (_reinforce_variant(normalise=False), "the advantages are not divided by their root mean "
+     "square"),
+    (_reinforce_variant(masked=False), "the steps after a car left the road count: use the "
+     "mask (in the returns, the baseline, the normalisation and the mean)"),
+], _judge_reinforce)
+
+
+def reinforce_problem(rng, steps: int, cars: int, gamma=None, all_driving=False):
+    """A q5 case's arguments: log-probabilities, rewards, a mask of cars that stop driving
+    at random steps (at least one step each; or all driving to the end), gamma."""
+    ends = np.full(cars, steps) if all_driving else rng.integers(1, steps + 1, cars)
+    mask = np.arange(steps)[:, None] < ends[None, :]
+    rewards = np.where(mask, rng.uniform(0, 0.5, (steps, cars)), 0.0)
+    return (rng.normal(-1, 0.5, (steps, cars)), rewards, mask,
+            float(rng.uniform(0.8, 0.99) if gamma is None else gamma))
+
+
+@_q5.public_cases
 def _():
     rng = np.random.default_rng(5)
     return [
-        Case(np.array([-1.0, -2.0]), np.array([1.0, 1.0]), 0.5,
-             description="G = [1.5, 1], baseline 1.25: -(-1 * 0.25 + -2 * -0.25) / 2 = -0.125"),
-        Case(np.array([-0.5, -0.5, -0.5]), np.array([0.0, 0.0, 3.0]), 1.0,
-             description="gamma = 1: every step earns the final reward, advantages 0"),
-        Case(rng.normal(size=50), rng.uniform(0, 0.5, 50), 0.99,
-             description="a random episode of 50 steps"),
+        Case(np.array([[-1.0], [-2.0]]), np.array([[1.0], [1.0]]), np.array([[True], [True]]),
+             0.5, description="one car, 2 steps: G = [1.5, 1], baseline = G (one car), "
+                              "advantages 0, loss 0"),
+        Case(*reinforce_problem(rng, 4, 3, gamma=1.0, all_driving=True),
+             description="3 cars driving all 4 steps, gamma = 1"),
+        Case(*reinforce_problem(rng, 20, 8), description="8 cars, 20 steps, cars leaving the "
+             "road at random steps"),
     ]
 
 
-# -- q6: DDPG's actor -------------------------------------------------------------------------
-def _critic(rng, d, h=8):
-    return {"W1": rng.normal(size=(h, d + 1)), "b1": rng.normal(size=h),
-            "w2": rng.normal(size=h), "b2": float(rng.normal())}
+# -- q6a, q6b: DDPG ---------------------------------------------------------------------------
+def _critic_reference(critic, target_critic, target_actor, optimiser, batch, gamma):
+    from coursekit.driving.agents import ddpg_critic_update
+
+    return ddpg_critic_update(critic, target_critic, target_actor, optimiser, batch, gamma)
 
 
-@lab.question("q6", name="ddpg_actor_loss", points=2, forbid=FORBID, atol=1e-8,
-              title="The DDPG actor loss")
-def q6(states, actor_outputs, critic):
-    a = np.tanh(np.asarray(actor_outputs))
-    x = np.concatenate([np.asarray(states), a[:, None]], axis=1)
-    q = np.tanh(x @ np.asarray(critic["W1"]).T + critic["b1"]) @ critic["w2"] + critic["b2"]
-    return float(-np.mean(q))
+def _actor_reference(actor, critic, optimiser, states):
+    from coursekit.driving.agents import ddpg_actor_update
+
+    return ddpg_actor_update(actor, critic, optimiser, states)
 
 
-@q6.public_cases
+def _critic_variant(tanh=True, terminal=True, use_targets=True, zero_grad=True):
+    import torch
+    import torch.nn.functional as F
+
+    def update(critic, target_critic, target_actor, optimiser, batch, gamma):
+        s, a, r, s2, term = batch
+        with torch.no_grad():
+            out = target_actor(s2)
+            a2 = torch.tanh(out) if tanh else out
+            qc = target_critic if use_targets else critic
+            y = r + gamma * (1 - term if terminal else 1) * qc(torch.cat([s2, a2], 1))[:, 0]
+        loss = F.mse_loss(critic(torch.cat([s, a], 1))[:, 0], y)
+        if zero_grad:
+            optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return loss.item()
+    return update
+
+
+def _actor_variant(tanh=True, sign=1.0, zero_grad=True):
+    import torch
+
+    def update(actor, critic, optimiser, states):
+        out = actor(states)
+        loss = -sign * critic(torch.cat([states, torch.tanh(out) if tanh else out], 1)).mean()
+        if zero_grad:
+            optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        return loss.item()
+    return update
+
+
+_update_question("q6a", "ddpg_critic_update", 2, _critic_reference,
+                 "The DDPG critic update", [
+                     (_critic_variant(tanh=False), "the target actor's raw output was used as "
+                      "the next command: the command is tanh(target_actor(s'))"),
+                     (_critic_variant(use_targets=False), "the target comes from the critic "
+                      "being trained: use target_critic (and target_actor)"),
+                     (_critic_variant(terminal=False), "the targets bootstrap after the car "
+                      "left the road: multiply by (1 - terminal)"),
+                     (_critic_variant(zero_grad=False), NO_ZERO_GRAD),
+                 ])
+_update_question("q6b", "ddpg_actor_update", 2, _actor_reference,
+                 "The DDPG actor update", [
+                     (_actor_variant(tanh=False), "the critic was given the actor's raw output: "
+                      "the command is tanh(actor(s))"),
+                     (_actor_variant(sign=-1.0), "the actor descends the critic: minimise "
+                      "-mean Q(s, tanh(actor(s)))"),
+                     (_actor_variant(zero_grad=False), NO_ZERO_GRAD),
+                 ])
+
+
+def ddpg_problem(rng, batch: int, inputs: int = 3, part="critic", terminal: float = 0.3):
+    """A q6a (part="critic") or q6b ("actor") case's data: small actor and critic networks
+    (the critic reads [s, a]) and a replayed batch."""
+    actor = lambda: random_network(rng, "mlp", inputs=inputs, outputs=1, hidden=[5],
+                                   input_scale=2.0)  # outputs far from 0: tanh matters
+    critic = lambda: random_network(rng, "mlp", inputs=inputs + 1, outputs=1, hidden=[6])
+    s = rng.normal(size=(batch, inputs)).astype(np.float32)
+    if part == "actor":
+        return {"nets": {"actor": actor(), "critic": critic()}, "trained": "actor",
+                "batch": s}
+    return {"nets": {"critic": critic(), "target_critic": critic(),
+                     "target_actor": actor()}, "trained": "critic",
+            "batch": (s, rng.uniform(-1, 1, (batch, 1)).astype(np.float32),
+                      rng.normal(size=batch).astype(np.float32),
+                      rng.normal(size=(batch, inputs)).astype(np.float32),
+                      (rng.random(batch) < terminal).astype(np.float32)),
+            "extra": (float(rng.uniform(0.8, 0.99)),)}
+
+
+@lab["q6a"].public_cases
 def _():
-    rng = np.random.default_rng(6)
-    linear = {"W1": np.array([[0.0, 1.0]]), "b1": np.zeros(1), "w2": np.array([2.0]),
-              "b2": 0.5}
+    rng = np.random.default_rng(61)
+    some = ddpg_problem(rng, 6)
+    some["batch"][4][:] = [0, 0, 1, 0, 0, 1]
     return [
-        Case(np.array([[3.0]]), np.array([0.0]), linear,
-             description="a = tanh(0) = 0: Q = 2 tanh(0) + 0.5, loss -0.5"),
-        Case(rng.normal(size=(10, 6)), rng.normal(size=10), _critic(rng, 6),
-             description="10 random states, a random critic"),
+        Case(ddpg_problem(rng, 1, terminal=0.0), description="one transition"),
+        Case(some, description="6 transitions, two of them ending off the road"),
+        Case(ddpg_problem(rng, 12, inputs=5), description="12 transitions of 5-number states"),
+    ]
+
+
+@lab["q6b"].public_cases
+def _():
+    rng = np.random.default_rng(62)
+    return [
+        Case(ddpg_problem(rng, 1, part="actor"), description="one state (the actor's output "
+             "is not 0, so tanh matters)"),
+        Case(ddpg_problem(rng, 10, inputs=4, part="actor"), description="10 states"),
     ]
 
 

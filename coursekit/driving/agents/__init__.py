@@ -8,10 +8,18 @@ Modules (read in this order)
 ``networks``   the PilotNet-style CNN for camera images, a small MLP; built from plain configs
 ``common``     observation specs (``Observer``), ``Policy`` (obs batch -> steering),
                ``evaluate_policy(policy, tracks)``, the replay buffer, checkpoints, curves
-``cloning``    demonstrations, PilotNet's data tricks, ``train_cloning``, ``dagger``
-``dqn``        deep Q-learning with steering in {-0.7, -0.3, 0, 0.3, 0.7}
-``reinforce``  REINFORCE with a Gaussian policy, reward-to-go and a baseline
-``ddpg``       DDPG: actor, critic, target networks with soft updates, exploration noise
+``cloning``    demonstrations, PilotNet's data tricks, ``cloning_step``, ``train_cloning``,
+               ``dagger``
+``dqn``        deep Q-learning with steering in {-0.7, -0.3, 0, 0.3, 0.7}: ``dqn_update``
+``reinforce``  REINFORCE with a Gaussian policy, reward-to-go and a baseline:
+               ``reinforce_loss``
+``ddpg``       DDPG: actor, critic, target networks with soft updates, exploration noise:
+               ``ddpg_critic_update``, ``ddpg_actor_update``
+
+Each learner's core is one small function (the update or the loss) that its trainer calls
+and takes as an argument (``train_dqn(update=...)``, ``train_cloning(step=...)``,
+``train_reinforce(loss=...)``, ``train_ddpg(critic_update=..., actor_update=...)``): Lab 4
+has students write these and train with their own.
 
 Every trainer takes a ``seed`` and returns a :class:`Policy` with its learning curve in
 ``policy.record`` (and ``checkpoint=path`` saves it). Cloning and DAgger learn from the
@@ -32,6 +40,7 @@ from coursekit.driving.agents.cloning import (
     Demonstrations,
     aggregate,
     cloning_loss,
+    cloning_step,
     collect_demonstrations,
     dagger,
     learner_rollouts,
@@ -48,8 +57,15 @@ from coursekit.driving.agents.common import (
     plot_record,
     policy_from_data,
 )
-from coursekit.driving.agents.ddpg import actor_loss, critic_loss, soft_update, train_ddpg
-from coursekit.driving.agents.dqn import STEERING, dqn_loss, epsilon_greedy, train_dqn
+from coursekit.driving.agents.ddpg import (
+    actor_loss,
+    critic_loss,
+    ddpg_actor_update,
+    ddpg_critic_update,
+    soft_update,
+    train_ddpg,
+)
+from coursekit.driving.agents.dqn import STEERING, dqn_loss, dqn_update, epsilon_greedy, train_dqn
 from coursekit.driving.agents.networks import MLP, PilotNet, build_network
 from coursekit.driving.agents.reinforce import (
     gaussian_log_prob,
@@ -60,8 +76,9 @@ from coursekit.driving.agents.reinforce import (
 
 __all__ = [
     "HEADS", "MLP", "STEERING", "Demonstrations", "Observer", "PilotNet", "Policy",
-    "ReplayBuffer", "actor_loss", "aggregate", "build_network", "cloning_loss",
-    "collect_demonstrations", "critic_loss", "dagger", "dqn_loss", "epsilon_greedy",
+    "ReplayBuffer", "actor_loss", "aggregate", "build_network", "cloning_loss", "cloning_step",
+    "collect_demonstrations", "critic_loss", "dagger", "ddpg_actor_update",
+    "ddpg_critic_update", "dqn_loss", "dqn_update", "epsilon_greedy",
     "evaluate_policy", "gaussian_log_prob", "learner_rollouts", "load_policy",
     "make_dataset", "plot_record", "policy_from_data", "reinforce_loss", "rewards_to_go",
     "soft_update", "train_cloning", "train_ddpg", "train_dqn",

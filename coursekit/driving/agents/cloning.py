@@ -44,7 +44,8 @@ from coursekit.driving.expert import ExpertDriver, expert_steering
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 
-__all__ = ["Demonstrations", "aggregate", "cloning_loss", "collect_demonstrations", "dagger",
+__all__ = ["Demonstrations", "aggregate", "cloning_loss", "cloning_step",
+           "collect_demonstrations", "dagger",
            "learner_rollouts", "make_dataset", "train_cloning"]
 
 
@@ -147,13 +148,26 @@ def cloning_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return ((predicted - target) ** 2).mean()
 
 
+def cloning_step(net, optimiser, images: torch.Tensor, commands: torch.Tensor) -> float:
+    """One step of behavioural cloning: the mean squared error between the network's
+    commands ``net(images)[:, 0]`` (B,) and the expert's ``commands`` (B,), its gradient
+    (from zero: ``optimiser.zero_grad()`` first) and one ``optimiser`` step. Returns the
+    loss before the step, a float."""
+    loss = cloning_loss(net(images)[:, 0], commands)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
 def train_cloning(images, labels, policy: Policy | None = None, epochs: int = 5,
                   batch_size: int = 128, lr: float = 1e-3, seed: int = 0,
                   camera: dict | None = None, progress: bool = False,
-                  checkpoint=None) -> Policy:
+                  checkpoint=None, step=cloning_step) -> Policy:
     """Fit a PilotNet (new, or ``policy``'s, continued) to (images, commands) by least
-    squares with Adam: ``epochs`` passes in random order. Returns the Policy ("linear" head);
-    its record holds the loss of every epoch."""
+    squares with Adam: ``epochs`` passes in random order, one ``step(net, optimiser, images,
+    commands)`` (:func:`cloning_step`, or yours) per batch. Returns the Policy ("linear"
+    head); its record holds the loss of every epoch."""
     check_positive(epochs=epochs, batch_size=batch_size, lr=lr)
     x, y = torch.as_tensor(images), torch.as_tensor(labels, dtype=torch.float32)
     if x.ndim != 3 or len(x) != len(y) or len(x) == 0:
@@ -171,11 +185,7 @@ def train_cloning(images, labels, policy: Policy | None = None, epochs: int = 5,
         for _ in tqdm(range(epochs), desc="cloning", disable=not progress, leave=False):
             order, total = torch.randperm(len(x), generator=generator), 0.0
             for batch in order.split(batch_size):
-                loss = cloning_loss(policy.net(x[batch])[:, 0], y[batch])
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-                total += loss.item() * len(batch)
+                total += float(step(policy.net, optimiser, x[batch], y[batch])) * len(batch)
             record["epoch"].append(len(record["epoch"]) + 1)
             record["loss"].append(total / len(x))
     record["seconds"] = record.get("seconds", 0.0) + clock()
@@ -206,17 +216,18 @@ def learner_rollouts(policy: Policy, tracks=None, steps: int = 200, n_cars: int 
 def dagger(dataset, iterations: int = 4, tracks=None, steps: int = 200, n_cars: int = 16,
            beta0: float = 0.5, epochs: int = 3, first_epochs: int = 5, batch_size: int = 128,
            lr: float = 1e-3, seed: int = 0, policy: Policy | None = None,
-           progress: bool = False, checkpoint=None) -> Policy:
+           progress: bool = False, checkpoint=None, step=cloning_step) -> Policy:
     """DAgger (Ross et al. 2011): train on ``dataset`` (images, commands) (unless ``policy``
     is given, already trained on it), then ``iterations`` times: the learner drives ``n_cars``
     cars ``steps`` steps (expert mixed in with probability beta0 ** i at iteration i = 1, 2,
     ...), the expert labels them, aggregate, retrain ``epochs`` epochs. The record gains per
-    iteration the data size and the learner's mean episode distance while collecting."""
+    iteration the data size and the learner's mean episode distance while collecting.
+    step: the cloning step (:func:`cloning_step`, or yours)."""
     check_positive(iterations=iterations)
     data = dataset
     if policy is None:
         policy = train_cloning(*data, epochs=first_epochs, batch_size=batch_size, lr=lr,
-                               seed=seed)
+                               seed=seed, step=step)
     record = policy.record
     for key in ("iteration", "samples", "learner_distance"):
         record.setdefault(key, [])
@@ -227,7 +238,7 @@ def dagger(dataset, iterations: int = 4, tracks=None, steps: int = 200, n_cars: 
         data = aggregate(data, (images, labels))
         record["seconds"] += clock()
         policy = train_cloning(*data, policy=policy, epochs=epochs, batch_size=batch_size,
-                               lr=lr, seed=seed + i)
+                               lr=lr, seed=seed + i, step=step)
         record["iteration"].append(i)
         record["samples"].append(len(data[1]))
         record["learner_distance"].append(float(np.mean(episodes)) if episodes else

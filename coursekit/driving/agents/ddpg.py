@@ -36,7 +36,8 @@ from coursekit.driving.agents.dqn import make_net
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 
-__all__ = ["actor_loss", "critic_loss", "soft_update", "train_ddpg"]
+__all__ = ["actor_loss", "critic_loss", "ddpg_actor_update", "ddpg_critic_update", "soft_update",
+           "train_ddpg"]
 
 
 def critic_loss(critic, target_critic, target_actor, batch, gamma: float) -> torch.Tensor:
@@ -54,6 +55,29 @@ def actor_loss(actor, critic, states) -> torch.Tensor:
     return -critic(torch.cat([states.flatten(1), a], 1)).mean()
 
 
+def ddpg_critic_update(critic, target_critic, target_actor, optimiser, batch,
+                       gamma: float) -> float:
+    """One critic update: the loss of :func:`critic_loss` on a replayed batch (s, a, r, s',
+    terminal; a (B, 1)), its gradient from zero and one ``optimiser`` (the critic's) step.
+    Returns the loss before the step, a float."""
+    loss = critic_loss(critic, target_critic, target_actor, batch, gamma)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+def ddpg_actor_update(actor, critic, optimiser, states) -> float:
+    """One actor update: the loss of :func:`actor_loss` on the batch's states, its gradient
+    from zero and one ``optimiser`` (the actor's) step; the critic is only read. Returns
+    the loss before the step, a float."""
+    loss = actor_loss(actor, critic, states)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
 def soft_update(target, source, tau: float) -> None:
     """target <- tau source + (1 - tau) target, parameter by parameter."""
     with torch.no_grad():
@@ -66,11 +90,13 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
                tau: float = 0.005, noise: float = 0.3, batch_size: int = 128,
                buffer_size: int = 100_000, learn_start: int = 200, episode_steps: int = 1000,
                tracks=None, seed: int = 0, progress: bool = False, log_every: int = 100,
-               checkpoint=None, network: dict | None = None) -> Policy:
+               checkpoint=None, network: dict | None = None,
+               critic_update=ddpg_critic_update, actor_update=ddpg_actor_update) -> Policy:
     """Train a DDPG driver for ``steps`` loop steps of ``n_cars`` cars (one update of critic,
     actor and targets per step). network: PilotNet settings for the actor of a camera
     observation (see :func:`.dqn.make_net`; the critic of an image is an MLP of its pixels
-    and the command). Returns the actor as a Policy ("tanh" head); its record:
+    and the command). critic_update, actor_update: :func:`ddpg_critic_update` and
+    :func:`ddpg_actor_update` (or yours). Returns the actor as a Policy ("tanh" head); its record:
     per ``log_every`` steps the losses and the mean distance of the episodes that ended."""
     check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, tau=tau)
     rng = np.random.default_rng(seed)
@@ -104,17 +130,12 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
             obs = next_obs
             if step >= learn_start:
                 batch = buffer.sample(batch_size, rng)
-                c_loss = critic_loss(critic, target_critic, target_actor, batch, gamma)
-                critic_opt.zero_grad()
-                c_loss.backward()
-                critic_opt.step()
-                a_loss = actor_loss(actor, critic, batch[0])
-                actor_opt.zero_grad()
-                a_loss.backward()
-                actor_opt.step()
+                c_loss = critic_update(critic, target_critic, target_actor, critic_opt, batch,
+                                       gamma)
+                a_loss = actor_update(actor, critic, actor_opt, batch[0])
                 soft_update(target_actor, actor, tau)
                 soft_update(target_critic, critic, tau)
-                losses.append((c_loss.item(), a_loss.item()))
+                losses.append((float(c_loss), float(a_loss)))
             if (step + 1) % log_every == 0:
                 c, a_ = np.mean(losses, axis=0) if losses else (np.nan, np.nan)
                 record["step"].append(step + 1)

@@ -41,7 +41,8 @@ from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 from coursekit.schedules import Linear, as_schedule
 
-__all__ = ["STATE_SCALE", "STEERING", "dqn_loss", "epsilon_greedy", "make_net", "train_dqn"]
+__all__ = ["STATE_SCALE", "STEERING", "dqn_loss", "dqn_update", "epsilon_greedy", "make_net",
+           "train_dqn"]
 
 STEERING = (-0.7, -0.3, 0.0, 0.3, 0.7)
 #: input scaling of the state observation: lateral offset (m), heading error (rad), curvatures
@@ -80,6 +81,24 @@ def dqn_loss(q, actions, rewards, next_q_target, terminal, gamma: float) -> torc
     return F.smooth_l1_loss(taken, target)
 
 
+def dqn_update(q_net, target_net, optimiser, batch, gamma: float) -> float:
+    """One DQN update (Mnih et al. 2015, Algorithm 1): on a replayed batch (s, a, r, s',
+    terminal) compute Q(s, .; w) with ``q_net``, the targets with ``target_net`` (no gradient
+    through them), the Huber loss (:func:`dqn_loss`), its gradient from zero and one
+    ``optimiser`` step. Returns the loss before the step, a float.
+
+    batch: observations s, s' (B, ...), actions a (B,) int64, rewards r and terminal (B,)
+    float32 (1.0 where the car left the road)."""
+    s, a, r, s2, terminal = batch
+    with torch.no_grad():
+        next_q = target_net(s2)
+    loss = dqn_loss(q_net(s), a, r, next_q, terminal, gamma)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
 def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
     """Per row of q_values (N, n_actions): a random action with probability epsilon, else the
     best one."""
@@ -93,10 +112,12 @@ def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STE
               buffer_size: int = 100_000, learn_start: int = 200, target_every: int = 250,
               epsilon=None, episode_steps: int = 1000, tracks=None, seed: int = 0,
               progress: bool = False, log_every: int = 100, checkpoint=None,
-              network: dict | None = None) -> Policy:
+              network: dict | None = None, update=dqn_update) -> Policy:
     """Train a DQN driver for ``steps`` loop steps of ``n_cars`` cars (see the module
     docstring); epsilon: a schedule of the step (default Linear(1, 0.05) over the first
     half). network: PilotNet settings for a camera observation (see :func:`make_net`).
+    update: ``update(q_net, target_net, optimiser, batch, gamma) -> loss``
+    (:func:`dqn_update`, or yours).
     Returns the greedy Policy ("q" head); its record: per ``log_every`` steps the
     loss, epsilon and the mean distance of the episodes that ended."""
     check_positive(steps=steps, n_cars=n_cars, batch_size=batch_size, gamma=gamma, lr=lr)
@@ -130,14 +151,8 @@ def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STE
                 next_obs = observer.restart(sim, next_obs, cars)
             obs = next_obs
             if step >= learn_start:
-                s, a_, r, s2, term = buffer.sample(batch_size, rng)
-                with torch.no_grad():
-                    next_q = target_net(s2)
-                loss = dqn_loss(net(s), a_, r, next_q, term, gamma)
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-                losses.append(loss.item())
+                loss = update(net, target_net, optimiser, buffer.sample(batch_size, rng), gamma)
+                losses.append(float(loss))
                 if (step - learn_start) % target_every == 0:
                     target_net.load_state_dict(net.state_dict())
             if (step + 1) % log_every == 0:

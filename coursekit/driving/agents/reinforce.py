@@ -53,31 +53,40 @@ def gaussian_log_prob(z, mean, log_std) -> torch.Tensor:
     return -0.5 * ((z - mean) / log_std.exp()) ** 2 - log_std - 0.5 * np.log(2 * np.pi)
 
 
-def reinforce_loss(log_prob, returns, mask) -> torch.Tensor:
-    """The policy-gradient loss with a baseline: log_prob, returns, mask all (T, N); mask is 1
-    where the car was still driving. Baseline: the mean return of the driving cars at each
-    step; advantages normalised by their standard deviation."""
+def reinforce_loss(log_prob, rewards, mask, gamma: float) -> torch.Tensor:
+    """The policy-gradient loss of one batch of episodes (steps 2-4 of the module docstring).
+
+    log_prob: log pi(z_t | s_t) (T, N), with its gradient; rewards (T, N); mask (T, N) bool,
+    True where car n was still driving at step t (its rewards and log-probabilities after
+    that do not count). The reward-to-go G of the masked rewards; the baseline b_t, the mean
+    of G_t over the cars driving at step t; the advantages A = (G - b) on the driving steps,
+    divided by their root mean square sqrt(sum A^2 / number of driving steps) (+ 1e-8); the
+    loss -sum(log_prob * A) / number of driving steps (A carries no gradient)."""
     mask = mask.float()
+    returns = rewards_to_go(rewards * mask, gamma)
     count = mask.sum(dim=1, keepdim=True).clamp(min=1)
     baseline = (returns * mask).sum(dim=1, keepdim=True) / count
     advantage = (returns - baseline) * mask
-    std = (advantage.pow(2).sum() / mask.sum().clamp(min=1)).sqrt()
-    advantage = advantage / (std + 1e-8)
-    return -(log_prob * advantage.detach() * mask).sum() / mask.sum().clamp(min=1)
+    steps = mask.sum().clamp(min=1)
+    advantage = advantage / ((advantage.pow(2).sum() / steps).sqrt() + 1e-8)
+    return -(log_prob * advantage.detach() * mask).sum() / steps
 
 
 def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
                     observation=None, hidden=(64, 64), gamma: float = 0.99, lr: float = 3e-3,
                     max_grad_norm: float = 1.0, tracks=None, seed: int = 0,
-                    progress: bool = False, checkpoint=None) -> Policy:
+                    progress: bool = False, checkpoint=None, network: dict | None = None,
+                    loss=reinforce_loss) -> Policy:
     """Train a Gaussian policy with REINFORCE (see the module docstring) for ``iterations``
-    updates of ``n_cars`` x ``horizon`` steps. Returns the Policy ("gaussian" head; it drives
-    the mean); its record: per iteration the loss, the mean distance and the mean sigma."""
+    updates of ``n_cars`` x ``horizon`` steps. network: PilotNet settings for a camera
+    observation (see :func:`.dqn.make_net`). loss: ``loss(log_prob, rewards, mask, gamma)``
+    (:func:`reinforce_loss`, or yours). Returns the Policy ("gaussian" head; it drives the
+    mean); its record: per iteration the loss, the mean distance and the mean sigma."""
     check_positive(iterations=iterations, n_cars=n_cars, horizon=horizon, lr=lr)
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     observer = Observer(observation or {"mode": "state"})
-    net = make_net(observer, 2, hidden)
+    net = make_net(observer, 2, hidden, network=network)
     with torch.no_grad():
         net_out = [m for m in net.modules() if isinstance(m, torch.nn.Linear)][-1]
         net_out.bias[1] = -1.0  # start with sigma = exp(-1), about 0.37
@@ -101,17 +110,16 @@ def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
                 zs.append(z)
                 rewards.append(torch.as_tensor(reward, dtype=torch.float32))
             rewards, mask = torch.stack(rewards), torch.stack(mask)
-            returns = rewards_to_go(rewards * mask, gamma)  # 2. reward-to-go
             out = net(torch.as_tensor(np.stack(obs)).flatten(0, 1)).view(len(obs), n_cars, 2)
             log_prob = gaussian_log_prob(torch.stack(zs), out[..., 0],
                                          out[..., 1].clamp(*LOG_STD_RANGE))
-            loss = reinforce_loss(log_prob, returns, mask)  # 3. baseline, 4. loss
+            objective = loss(log_prob, rewards, mask, gamma)  # 2. reward-to-go, 3, 4.
             optimiser.zero_grad()
-            loss.backward()
+            objective.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
             optimiser.step()
             record["step"].append(it + 1)
-            record["loss"].append(loss.item())
+            record["loss"].append(objective.item())
             record["distance"].append(float(sim.distance.mean()))
             record["sigma"].append(float(out[..., 1].detach().clamp(*LOG_STD_RANGE).exp()[mask].mean()))
     record["seconds"] = clock()
