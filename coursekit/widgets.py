@@ -9,10 +9,17 @@
   of every episode so far (:func:`q_learning_figure`); its static picture is a strip of a few
   episodes (:func:`q_learning_filmstrip`).
 
-Both return an ipywidgets widget, live in Jupyter. Where no widget frontend runs (a notebook
+* :class:`PicturePlayer`: play / pause and a slider over pictures rendered on demand, shown at
+  their natural size (the DeepTraffic and driving players are built on it).
+
+All return an ipywidgets widget, live in Jupyter. Where no widget frontend runs (a notebook
 executed by nbconvert, nbclient or nbval, or viewed on GitHub or nbviewer) the same output shows
 a static PNG of the widget's current settings instead: the widget's display data carries that
-PNG next to the widget view, and every frontend shows the richest form it can render.
+PNG next to the widget view, and every frontend shows the richest form it can render. A
+notebook saved from JupyterLab and reopened without its kernel shows the widgets' last
+pictures when JupyterLab saves the widget state (the setting coursekit installs,
+``share/jupyter/lab/settings/overrides.d/coursekit.json``), instead of "Error displaying
+widget: model not found".
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from IPython.display import Image, display
 from coursekit.mdp import NotConvergingError, q_values, value_iteration
 from coursekit.plots import plot_convergence, plot_gridworld, plot_q_values
 
-__all__ = ["optimal_policy_figure", "policy_explorer", "q_learning_figure", "q_learning_filmstrip",
+__all__ = ["PicturePlayer", "optimal_policy_figure", "policy_explorer", "q_learning_figure", "q_learning_filmstrip",
            "q_learning_player", "sweep_figure", "sweep_player"]
 
 
@@ -55,6 +62,54 @@ class LiveFigure(widgets.VBox):
         bundle = super()._repr_mimebundle_(**kwargs)
         png = self.fallback_png if self.fallback_png is not None else self.png
         bundle["image/png"] = base64.b64encode(png).decode("ascii")
+        return bundle
+
+
+def png_size(png: bytes) -> tuple[int, int]:
+    """(width, height) in pixels of PNG bytes (from its IHDR header)."""
+    if png[:8] != b"\x89PNG\r\n\x1a\n" or len(png) < 24:
+        raise ValueError("not PNG data")
+    return int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+
+
+class PicturePlayer(widgets.VBox):
+    """A play button and a slider over pictures ``render(k, **values of the controls) -> PNG
+    bytes``, k = 0 .. frames - 1, with optional extra ``controls`` (name -> widget, e.g. a
+    Dropdown) below them; the play button advances one picture every ``interval`` ms.
+
+    The picture is shown at its natural size, one PNG pixel per CSS pixel (narrower only if
+    the cell is narrower than it), never stretched to the cell's width; where no widget
+    frontend runs, the current picture stands in for the whole widget.
+    """
+
+    def __init__(self, render, frames: int, interval: int, controls: dict | None = None,
+                 description: str = "picture"):
+        self.render, self.controls = render, dict(controls or {})
+        self.play = widgets.Play(value=0, min=0, max=frames - 1, step=1, interval=interval)
+        self.slider = widgets.IntSlider(value=0, min=0, max=frames - 1,
+                                        description=description)
+        widgets.jslink((self.play, "value"), (self.slider, "value"))
+        first = self._render()
+        width, _ = png_size(first)
+        # width in px and height auto: the natural size, scaled down (never up, never out of
+        # proportion) by the Image's max-width: 100% in a narrow cell
+        self.image = widgets.Image(value=first, format="png",
+                                   layout=widgets.Layout(width=f"{width}px", height="auto"))
+        for control in (self.slider, *self.controls.values()):
+            control.observe(self._refresh, names="value")
+        super().__init__([widgets.HBox([self.play, self.slider]), *self.controls.values(),
+                          self.image], layout=widgets.Layout(align_items="flex-start"))
+
+    def _render(self) -> bytes:
+        return self.render(self.slider.value,
+                           **{name: c.value for name, c in self.controls.items()})
+
+    def _refresh(self, _=None):
+        self.image.value = self._render()
+
+    def _repr_mimebundle_(self, **kwargs):
+        bundle = super()._repr_mimebundle_(**kwargs)
+        bundle["image/png"] = base64.b64encode(self.image.value).decode("ascii")
         return bundle
 
 

@@ -162,6 +162,22 @@ def test_widget_player_builds():
     assert len(box.states) == 3 and image.value
 
 
+def test_widget_player_shows_its_picture_at_natural_size_and_a_static_fallback():
+    import base64
+
+    pytest.importorskip("ipywidgets")
+    from coursekit.widgets import png_size
+
+    box = render.player(0, frames=4, every=2, static=False)
+    image = box.children[-1]
+    assert png_size(image.value) == (192, 640)  # the road picture, one pixel per pixel
+    assert image.layout.width == "192px" and image.layout.height == "auto"
+    assert box.layout.align_items == "flex-start"  # not stretched to the cell's width
+    bundle = box._repr_mimebundle_()
+    assert "application/vnd.jupyter.widget-view+json" in bundle
+    assert base64.b64decode(bundle["image/png"]) == image.value  # where no widget runs
+
+
 def test_env_rgb_array():
     env = DeepTrafficEnv(frames=120, render_mode="rgb_array")
     env.reset(seed=3)

@@ -30,6 +30,24 @@ def test_render_and_recording():
     assert frame_image(rec.sim, zoom=20).shape == img.shape
 
 
+def test_widget_player_at_natural_size_with_a_static_fallback():
+    import base64
+
+    from coursekit.widgets import png_size
+
+    rec = record("expert", "oval", steps=20)
+    box = player(rec, every=5, static=False)
+    _play, slider = box.children[0].children
+    image = box.children[-1]
+    width, height = png_size(image.value)
+    assert (width, height) == (640, 320)  # the 8 x 4 inch figure at 80 dpi
+    assert image.layout.width == "640px" and box.layout.align_items == "flex-start"
+    first = image.value
+    slider.value = slider.max
+    assert image.value != first  # the car moved
+    assert base64.b64decode(box._repr_mimebundle_()["image/png"]) == image.value
+
+
 def test_watch_command_writes_a_gif(tmp_path):
     parser = argparse.ArgumentParser()
     add_parser(parser.add_subparsers(dest="command"))

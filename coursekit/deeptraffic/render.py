@@ -479,45 +479,27 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
         draw_road(states[0], overlay=overlay, ax=ax)
         return fig
 
-    import base64
     import io
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    class _Player(widgets.VBox):
-        # Where no widget frontend runs (nbconvert, nbval, GitHub) the current picture stands
-        # in for the widget, as in coursekit.widgets.
-        def _repr_mimebundle_(self, **kwargs):
-            bundle = super()._repr_mimebundle_(**kwargs)
-            bundle["image/png"] = base64.b64encode(image.value).decode("ascii")
-            return bundle
+    from coursekit.widgets import PicturePlayer
 
     fig, ax = _figure()
     canvas = FigureCanvasAgg(fig)
     cache: dict = {}
 
-    def png(i, name):
-        key = (i, name)
+    def png(i, overlay):
+        key = (i, overlay)
         if key not in cache:
-            draw_road(states[i], overlay=name, ax=ax)
+            draw_road(states[i], overlay=overlay, ax=ax)
             buf = io.BytesIO()
             canvas.print_png(buf)
             cache[key] = buf.getvalue()
         return cache[key]
 
     options = [("none", None)] + [(o, o) for o in OVERLAYS]
-    image = widgets.Image(value=png(0, overlay), format="png")
-    play = widgets.Play(value=0, min=0, max=len(states) - 1, step=1,
-                        interval=int(1000 * every / 30), description="play")
-    slider = widgets.IntSlider(value=0, min=0, max=len(states) - 1, description="picture")
-    widgets.jslink((play, "value"), (slider, "value"))
     choose = widgets.Dropdown(options=options, value=overlay, description="overlay")
-
-    def refresh(_=None):
-        image.value = png(slider.value, choose.value)
-
-    slider.observe(refresh, names="value")
-    choose.observe(refresh, names="value")
-    box = _Player([widgets.HBox([play, slider]), choose, image])
+    box = PicturePlayer(png, len(states), int(1000 * every / 30), {"overlay": choose})
     box.states = states  # for inspection
     return box

@@ -260,21 +260,14 @@ def player(recording: Recording, every: int = 2, static: bool | None = None):
         return draw(recording.sim, trail=np.column_stack([recording.x, recording.y]), fig=fig)
     import io
 
-    import ipywidgets as widgets
+    from coursekit.widgets import PicturePlayer
 
     fig, update, frames = _moving_figure(recording, every)
-    out = widgets.Image(format="png")
 
-    def show(change=None):
-        update(slider.value)
+    def png(k):
+        update(k)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=80)
-        out.value = buf.getvalue()
+        return buf.getvalue()
 
-    play = widgets.Play(min=0, max=len(frames) - 1, step=1,
-                        interval=int(1000 * every * recording.sim.params.dt))
-    slider = widgets.IntSlider(min=0, max=len(frames) - 1, description="picture")
-    widgets.jslink((play, "value"), (slider, "value"))
-    slider.observe(show, names="value")
-    show()
-    return widgets.VBox([widgets.HBox([play, slider]), out])
+    return PicturePlayer(png, len(frames), int(1000 * every * recording.sim.params.dt))
