@@ -18,6 +18,9 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	$(BIN)/python -m ipykernel install --sys-prefix --name coursekit --display-name "Python (coursekit)"
+	@# JupyterLab settings (an editable install skips pyproject's data-files): save widget state
+	mkdir -p $(VENV)/share/jupyter/lab/settings/overrides.d
+	cp coursekit/jupyter/coursekit.json $(VENV)/share/jupyter/lab/settings/overrides.d/
 	@# The grader isolates student code with bubblewrap where it can (Linux).
 	@command -v bwrap >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
 	  && { apt-get install -y -qq bubblewrap >/dev/null 2>&1 \

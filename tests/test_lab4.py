@@ -6,6 +6,7 @@ from pathlib import Path
 import nbformat
 import numpy as np
 import pytest
+import torch
 
 from coursekit.checking import decode, encode
 from coursekit.driving.agents import MLP, Policy
@@ -38,45 +39,120 @@ def side_cameras(images, steering, correction):
     return np.array(xs), np.array(ys)
 
 
-def aggregate(images, steering, new_images, new_steering):
-    return np.vstack([images, new_images]), np.hstack([steering, new_steering])
+def cloning_step(net, optimiser, images, commands):
+    optimiser.zero_grad(set_to_none=False)
+    predicted = net(images).squeeze(1)
+    loss = torch.nn.functional.mse_loss(predicted, commands)
+    loss.backward()
+    optimiser.step()
+    return float(loss.detach())
 
 
-def steering_of(q_values):
-    values = [-0.7, -0.3, 0.0, 0.3, 0.7]
-    return np.array([values[int(np.argmax(row))] for row in q_values])
+def huber(x):
+    return torch.where(x.abs() <= 1, 0.5 * x ** 2, x.abs() - 0.5)
 
 
-def reinforce_loss(log_probs, rewards, gamma):
-    T = len(rewards)
-    g = [sum(gamma ** (k - t) * rewards[k] for k in range(t, T)) for t in range(T)]
-    b = sum(g) / T
-    return -sum(lp * (gt - b) for lp, gt in zip(log_probs, g)) / T
+def dqn_update(q_net, target_net, optimiser, batch, gamma):
+    s, a, r, s2, terminal = batch
+    next_values = target_net(s2).detach().amax(dim=1)
+    y = r + gamma * next_values * (terminal == 0).float()
+    q = torch.stack([row[i] for row, i in zip(q_net(s), a)])
+    loss = huber(q - y).mean()
+    for p in q_net.parameters():
+        p.grad = None
+    loss.backward()
+    optimiser.step()
+    return loss.item()
 
 
-def ddpg_actor_loss(states, actor_outputs, critic):
-    total = 0.0
-    for s, out in zip(states, actor_outputs):
-        x = np.append(s, np.tanh(out))
-        total += np.dot(critic["w2"], np.tanh(critic["W1"] @ x + critic["b1"])) + critic["b2"]
-    return -total / len(states)
+def reinforce_loss(log_prob, rewards, mask, gamma):
+    T, N = rewards.shape
+    m = mask.double()
+    g = [[0.0] * N for _ in range(T)]
+    for n in range(N):
+        running = 0.0
+        for t in reversed(range(T)):
+            running = float(rewards[t, n] * m[t, n]) + gamma * running
+            g[t][n] = running
+    g = torch.tensor(g, dtype=torch.float64)
+    b = torch.stack([(g[t] * m[t]).sum() / max(1.0, float(m[t].sum())) for t in range(T)])
+    adv = (g - b[:, None]) * m
+    n = max(1.0, float(m.sum()))
+    adv = adv / (torch.sqrt((adv * adv).sum() / n) + 1e-8)
+    return -(log_prob.double() * adv.float().double() * m).sum() / n
 
 
-ANSWERS = {"q1": flip_batch, "q2": side_cameras, "q3": aggregate, "q4": steering_of,
-           "q5": reinforce_loss, "q6": ddpg_actor_loss}
+def ddpg_critic_update(critic, target_critic, target_actor, optimiser, batch, gamma):
+    s, a, r, s2, terminal = batch
+    with torch.no_grad():
+        q_next = target_critic(torch.hstack([s2, target_actor(s2).tanh()])).flatten()
+        y = r + (1 - terminal) * gamma * q_next
+    loss = ((critic(torch.hstack([s, a])).flatten() - y) ** 2).mean()
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
 
+
+def ddpg_actor_update(actor, critic, optimiser, states):
+    values = critic(torch.hstack([states, torch.tanh(actor(states))]))
+    loss = -values.sum() / len(states)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+ANSWERS = {"q1": flip_batch, "q2": side_cameras, "q3": cloning_step, "q4": dqn_update,
+           "q5": reinforce_loss, "q6a": ddpg_critic_update, "q6b": ddpg_actor_update}
+
+
+def _without_tanh(actor, critic, optimiser, states):
+    loss = -critic(torch.hstack([states, actor(states)])).mean()
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+def _interleaving(images, steering, correction):
+    m, _, h, w = images.shape
+    labels = np.stack([steering - correction, steering, steering + correction], axis=1)
+    return images.reshape(3 * m, h, w), np.clip(labels.reshape(-1), -1, 1)
+
+
+def _mse_dqn(q_net, target_net, optimiser, batch, gamma):
+    s, a, r, s2, terminal = batch
+    y = r + gamma * (1 - terminal) * target_net(s2).detach().max(dim=1).values
+    loss = ((q_net(s).gather(1, a[:, None])[:, 0] - y) ** 2).mean()
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
+def _no_target_network(q_net, target_net, optimiser, batch, gamma):
+    return dqn_update(q_net, q_net, optimiser, batch, gamma)
+
+
+# a wrong answer -> the words its failure must contain
 WRONG = {
-    "q1": lambda x, s: (x[:, ::-1], -s),                                  # flips upside down
-    "q2": lambda x, s, c: side_cameras(x, s, -c),                         # corrects the wrong way
-    "q3": lambda x, s, xn, sn: (np.concatenate([xn, x]), np.concatenate([sn, s])),  # new first
-    "q4": lambda q: np.argmax(q, axis=1).astype(float),                   # the index, not steering
-    "q5": lambda lp, r, g: float(-np.mean(lp * (r - r.mean()))),           # no reward-to-go
-    "q6": lambda s, out, c: ddpg_actor_loss(s, out, c) * -1,              # maximises the loss
+    "q1": (lambda x, s: (x[:, ::-1], -s), "value at"),                     # flips upside down
+    "q2": (_interleaving, "interleaved"),                                 # reshape mixes cameras
+    "q3": (lambda net, opt, x, y: cloning_step(net, opt, x, y) * 2, "the loss it returns"),
+    "q4": (_mse_dqn, "Huber"),
+    "q5": (lambda lp, r, m, g: reinforce_loss(lp, r, m, g) * 2, "the loss"),
+    "q6a": (lambda c, tc, ta, opt, b, g: ddpg_critic_update(c, c, ta, opt, b, g),
+            "target_critic"),
+    "q6b": (_without_tanh, "tanh(actor(s))"),
 }
+MORE_WRONG = [("q4", _no_target_network, "target_net"),
+              ("q3", lambda net, opt, x, y: ((net(x)[:, 0] - y) ** 2).mean().item(),
+               "after the update")]
 
 
 def _run(question, case, answer):
-    got = decode(encode(answer(*case.args, **case.kwargs)))
+    got = decode(encode(question.call(answer, case)))
     return question.judge_answer(case, got)
 
 
@@ -88,10 +164,63 @@ def test_independent_answers_pass_public_and_hidden_cases(all_cases, qid):
         assert outcome.passed, (qid, case.description, outcome.message)
 
 
-@pytest.mark.parametrize("qid", sorted(WRONG))
-def test_wrong_answers_are_rejected(all_cases, qid):
-    failed = [not _run(lab[qid], case, WRONG[qid]).passed for case in all_cases[qid]]
-    assert any(failed), qid
+@pytest.mark.parametrize("qid, wrong, words",
+                         [(q, *WRONG[q]) for q in sorted(WRONG)] + MORE_WRONG)
+def test_wrong_answers_fail_public_and_hidden_cases_saying_why(all_cases, qid, wrong, words):
+    public = len(lab[qid].cases())
+    outcomes = [_run(lab[qid], case, wrong) for case in all_cases[qid]]
+    failed = [o for o in outcomes if not o.passed]
+    assert any(not o.passed for o in outcomes[:public]), qid  # the student sees it
+    assert any(not o.passed for o in outcomes[public:]), qid  # and so does the grader
+    assert all(words in o.message for o in failed), [o.message for o in failed]
+
+
+def test_q2_catches_interleaved_cameras_and_q6b_a_missing_tanh_on_several_samples():
+    report = lab.check("q2", _interleaving, quiet=True)
+    multi = [o for o in report.outcomes if "3 samples" in o.description][0]
+    assert not multi.passed and "interleaved" in multi.message
+    report = lab.check("q6b", _without_tanh, quiet=True)
+    assert not any(o.passed for o in report.outcomes)
+
+
+def test_learner_checks_see_a_stale_gradient_and_an_untouched_target():
+    def keeps_old_gradients(net, optimiser, images, commands):
+        loss = ((net(images)[:, 0] - commands) ** 2).mean()
+        loss.backward()
+        optimiser.step()
+        return loss.item()
+
+    def trains_the_target_too(q_net, target_net, optimiser, batch, gamma):
+        loss = dqn_update(q_net, target_net, optimiser, batch, gamma)
+        with torch.no_grad():
+            for p in target_net.parameters():
+                p.add_(0.01)
+        return loss
+
+    report = lab.check("q3", keeps_old_gradients, quiet=True)
+    assert not report.passed and "zero_grad" in report.outcomes[0].message
+    report = lab.check("q4", trains_the_target_too, quiet=True)
+    assert not report.passed and "target_net's" in report.outcomes[0].message
+
+
+def test_the_trainers_call_the_functions_they_are_given():
+    from coursekit.driving.agents import train_ddpg, train_dqn, train_reinforce
+
+    calls = []
+
+    def counting(fn):
+        def wrapped(*args):
+            calls.append(fn.__name__)
+            return fn(*args)
+        return wrapped
+
+    train_dqn(steps=30, n_cars=2, learn_start=20, batch_size=8, update=counting(dqn_update))
+    train_reinforce(iterations=1, n_cars=2, horizon=5, loss=counting(reinforce_loss))
+    train_ddpg(steps=25, n_cars=2, learn_start=20, batch_size=8,
+               critic_update=counting(ddpg_critic_update),
+               actor_update=counting(ddpg_actor_update))
+    assert calls.count("dqn_update") == 10 and calls.count("reinforce_loss") == 1
+    assert calls.count("ddpg_critic_update") == calls.count("ddpg_actor_update") == 5
 
 
 def test_a_policy_travels_as_data_and_is_judged_by_driving():
@@ -136,6 +265,7 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
         assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
     assert questions["q7"]["points"] == 4, questions["q7"]  # the DAgger policy drives
     assert questions["q8"]["points"] == 2, questions["q8"]  # and so does DDPG
+    assert solution["total"] == lab.max_points == 20
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid in ANSWERS:
         assert blank["questions"][qid]["note"] == "not implemented yet", qid

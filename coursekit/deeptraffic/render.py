@@ -492,14 +492,15 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
     def png(i, overlay):
         key = (i, overlay)
         if key not in cache:
-            draw_road(states[i], overlay=overlay, ax=ax)
+            draw_road(states[i], overlay=None if overlay == "none" else overlay, ax=ax)
             buf = io.BytesIO()
             canvas.print_png(buf)
             cache[key] = buf.getvalue()
         return cache[key]
 
-    options = [("none", None)] + [(o, o) for o in OVERLAYS]
-    choose = widgets.Dropdown(options=options, value=overlay, description="overlay")
+    # "none", not None: a Dropdown whose value is None shows an empty box
+    choose = widgets.Dropdown(options=["none", *OVERLAYS], value=overlay or "none",
+                              description="overlay")
     box = PicturePlayer(png, len(states), int(1000 * every / 30), {"overlay": choose})
     box.states = states  # for inspection
     return box
