@@ -4,13 +4,17 @@ Run from the repository root::
 
     .venv/bin/python benchmarks/bench_driving_agents.py            # about 10 minutes
     .venv/bin/python benchmarks/bench_driving_agents.py --quick    # a smoke test, ~1 minute
-    .venv/bin/python benchmarks/bench_driving_agents.py --camera-rl  # + DQN from the camera
+    .venv/bin/python benchmarks/bench_driving_agents.py --camera-rl  # + RL from the camera
+    .venv/bin/python benchmarks/bench_driving_agents.py --camera-rl --only "REINFORCE from" \
+        --seed 1                                                   # one row, another seed
 
-``--camera-rl`` adds DQN and DDPG trained from the camera image (uint8 32 x 64, the default
-PilotNet-style CNN of ``networks``; settings below): about 6 to 10 more minutes on 2 shared
-cores (a CNN update costs far more than the state MLP's), so it is off by default.
+``--camera-rl`` adds DQN, DDPG and REINFORCE trained from the camera image (uint8 32 x 64,
+PilotNet-style CNNs of ``networks``; settings below): many more minutes on 2 shared cores (a
+CNN update costs far more than the state MLP's), so it is off by default. ``--only TEXT``
+runs the rows whose name contains TEXT (printed, not written to the results file);
+``--seed`` sets every trainer's seed (default 0).
 
-Each method trains on the 16 training tracks (seed 0) and drives, from the start line, one
+Each method trains on the 16 training tracks (seed 0 unless ``--seed``) and drives, from the start line, one
 car on each of the 8 held-out tracks (seeds 1_000_000..) and the 3 hand-made lecture tracks
 (oval, figure8, hairpins, with turns tighter than any training track) for at most
 ``LAPS`` laps. Reported: the wall-clock training time (one torch thread; the machine is
@@ -65,41 +69,46 @@ from coursekit.driving.agents import (
 )
 
 LAPS = 2
+#: REINFORCE from the camera (6.S191's VISTA lab trains its policy-gradient agent from pixels)
+REINFORCE_CAMERA = {"observation": {"mode": "camera"}, "iterations": 120, "n_cars": 32,
+                    "horizon": 200, "lr": 1e-3}
 OUT = Path(__file__).with_name("results_driving_agents.md")
 
 
-def methods(quick: bool, camera_rl: bool = False):
+def methods(quick: bool, camera_rl: bool = False, seed: int = 0):
     k = 4 if quick else 1  # the quick run divides every budget by about 4
 
     def plain():
         demos = collect_demonstrations(steps=300 // k, noise=0, swerve_prob=0,
-                                       side_offset=None, seed=0)
+                                       side_offset=None, seed=seed)
         return train_cloning(*make_dataset(demos, side_cameras=False, flip=False),
-                             epochs=4, seed=0)
+                             epochs=4, seed=seed)
 
     def tricks():
-        demos = collect_demonstrations(steps=300 // k, seed=0)
-        return train_cloning(*make_dataset(demos, straight_keep=0.5), epochs=3, seed=0)
+        demos = collect_demonstrations(steps=300 // k, seed=seed)
+        return train_cloning(*make_dataset(demos, straight_keep=0.5), epochs=3, seed=seed)
 
     def dagger_():
         demos = collect_demonstrations(steps=300 // k, noise=0, swerve_prob=0,
-                                       side_offset=None, seed=0)
+                                       side_offset=None, seed=seed)
         data = make_dataset(demos, side_cameras=False, flip=False)
-        return dagger(data, iterations=4, steps=150 // k, epochs=2, first_epochs=4, seed=0)
+        return dagger(data, iterations=4, steps=150 // k, epochs=2, first_epochs=4, seed=seed)
 
     camera_rows = {
         "DQN from the camera (5 steering values)": ("camera", lambda: train_dqn(
-            steps=3000 // k, observation={"mode": "camera"}, seed=0)),
+            steps=3000 // k, observation={"mode": "camera"}, seed=seed)),
         "DDPG from the camera": ("camera", lambda: train_ddpg(
-            steps=4000 // k, observation={"mode": "camera"}, actor_lr=1e-4, seed=0)),
+            steps=4000 // k, observation={"mode": "camera"}, actor_lr=1e-4, seed=seed)),
+        "REINFORCE from the camera (Gaussian)": ("camera", lambda: train_reinforce(
+            **REINFORCE_CAMERA, iterations=REINFORCE_CAMERA["iterations"] // k, seed=seed)),
     } if camera_rl else {}
     return {
         "cloning (plain)": ("camera", plain),
         "cloning + tricks": ("camera", tricks),
         "DAgger": ("camera", dagger_),
-        "DQN (5 steering values)": ("state", lambda: train_dqn(steps=4000 // k, seed=0)),
-        "REINFORCE (Gaussian)": ("state", lambda: train_reinforce(iterations=80 // k, seed=0)),
-        "DDPG": ("state", lambda: train_ddpg(steps=4000 // k, seed=0)),
+        "DQN (5 steering values)": ("state", lambda: train_dqn(steps=4000 // k, seed=seed)),
+        "REINFORCE (Gaussian)": ("state", lambda: train_reinforce(iterations=80 // k, seed=seed)),
+        "DDPG": ("state", lambda: train_ddpg(steps=4000 // k, seed=seed)),
     } | camera_rows
 
 
@@ -118,6 +127,8 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=OUT)
     parser.add_argument("--camera-rl", action="store_true",
                         help="also train the reinforcement learners from the camera (slower)")
+    parser.add_argument("--only", help="run only the methods whose name contains this")
+    parser.add_argument("--seed", type=int, default=0, help="the trainers' seed")
     args = parser.parse_args(argv)
     heldout = heldout_tracks(8)
     tracks = heldout + [named_track(n) for n in ("oval", "figure8", "hairpins")]
@@ -127,7 +138,9 @@ def main(argv=None):
     lines = [row("expert (pure pursuit)", "state", 0.0,
                  evaluate("expert", tracks, max_laps=LAPS, max_steps=4000), len(heldout))]
     print("\n".join(header + lines), flush=True)
-    for name, (obs, train) in methods(args.quick, args.camera_rl).items():
+    for name, (obs, train) in methods(args.quick, args.camera_rl, args.seed).items():
+        if args.only and args.only not in name:
+            continue
         start = time.perf_counter()
         policy = train()
         seconds = time.perf_counter() - start
@@ -141,7 +154,7 @@ def main(argv=None):
             f"Held-out: 8 random tracks never trained on; lecture tracks: oval, figure8, "
             f"hairpins (tighter turns than any training track). {LAPS} laps at most, from "
             f"the start line.\n\n" + "\n".join(header + lines) + "\n")
-    if not args.quick:
+    if not args.quick and not args.only:
         args.out.write_text(text)
         print(f"written to {args.out}")
 
