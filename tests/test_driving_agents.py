@@ -95,7 +95,7 @@ def test_rewards_to_go_and_the_reinforce_loss():
     assert torch.allclose(g, torch.tensor([[1.75, 1.0], [1.5, 2.0], [1.0, 0.0]]))
     log_prob = torch.zeros(3, 2, requires_grad=True)
     mask = torch.tensor([[1, 1], [1, 1], [1, 0]])
-    loss = reinforce_loss(log_prob, g, mask)
+    loss = reinforce_loss(log_prob, r, mask, 0.5)  # the reward-to-go g of the masked rewards
     loss.backward()
     # advantages: G minus the per-step mean over driving cars, / their RMS; step 2 has one
     # car, so its advantage is 0; the masked car gets no gradient
@@ -103,6 +103,44 @@ def test_rewards_to_go_and_the_reinforce_loss():
     adv = adv / (adv.pow(2).sum() / 5).sqrt()
     assert torch.allclose(log_prob.grad, -adv / 5, atol=1e-6)
     assert log_prob.grad[2, 1] == 0
+
+
+def test_the_update_functions_step_the_trained_net_only_from_zero_gradients():
+    from coursekit.driving.agents import (cloning_step, ddpg_actor_update, ddpg_critic_update,
+                                          dqn_update)
+
+    torch.manual_seed(0)
+    nets = {name: MLP(3 + (name.endswith("critic")), 5 if name.startswith("q") else 1,
+                      hidden=(8,)) for name in ("q", "q_target", "actor", "critic",
+                                                "target_actor", "target_critic")}
+    s, s2 = torch.randn(16, 3), torch.randn(16, 3)
+    r, term = torch.randn(16), (torch.rand(16) < 0.3).float()
+    calls = {
+        "q": lambda opt: dqn_update(nets["q"], nets["q_target"], opt,
+                                    (s, torch.randint(0, 5, (16,)), r, s2, term), 0.9),
+        "critic": lambda opt: ddpg_critic_update(nets["critic"], nets["target_critic"],
+                                                 nets["target_actor"], opt,
+                                                 (s, torch.rand(16, 1), r, s2, term), 0.9),
+        "actor": lambda opt: ddpg_actor_update(nets["actor"], nets["critic"], opt, s),
+    }
+    for trained, call in calls.items():
+        before = {n: [p.detach().clone() for p in net.parameters()] for n, net in nets.items()}
+        for p in nets[trained].parameters():
+            p.grad = torch.full_like(p, 100.0)  # stale: must be cleared first
+        opt = torch.optim.SGD(nets[trained].parameters(), lr=0.01)
+        loss = call(opt)
+        assert isinstance(loss, float)
+        for name, net in nets.items():
+            moved = max((p - b).abs().max().item() for p, b in zip(net.parameters(),
+                                                                   before[name]))
+            assert (0 < moved < 0.5) if name == trained else moved == 0, (trained, name, moved)
+    net = MLP(6, 1, hidden=(4,))
+    opt = torch.optim.SGD(net.parameters(), lr=0.1)
+    x, y = torch.randn(32, 6), torch.randn(32)
+    expected = ((net(x)[:, 0] - y) ** 2).mean().item()
+    first = cloning_step(net, opt, x, y)  # the loss before its step
+    assert first == pytest.approx(expected, rel=1e-6)
+    assert cloning_step(net, opt, x, y) < first
 
 
 def test_gaussian_log_prob_matches_torch():
