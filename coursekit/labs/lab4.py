@@ -41,6 +41,8 @@ FORBID = [f"coursekit.driving.agents.{module}.{name}" for module, names in {
     "reinforce": ("rewards_to_go", "reinforce_loss"),
     "ddpg": ("critic_loss", "actor_loss", "ddpg_critic_update", "ddpg_actor_update"),
 }.items() for name in names]
+# ... and the same functions where the package re-exports them
+FORBID += [f"coursekit.driving.agents.{dotted.rsplit('.', 1)[1]}" for dotted in FORBID]
 
 HELDOUT = 8  # tracks the grader drives on
 PASS_LAPS = 6  # full laps needed out of HELDOUT
