@@ -246,6 +246,15 @@ def run_update_case(answer, problem: dict):
                       *problem.get("extra", ()))
 
 
+def _step(optimiser, loss, zero_grad=True):
+    """A wrong variant's gradient step (with or without clearing the old gradients)."""
+    if zero_grad:
+        optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+
+
 # -- q3: behavioural cloning ----------------------------------------------------------------------
 # the harness passes the batch as one tuple: cloning_step takes (net, optimiser, images,
 # commands), so q3's answers are called through a small adapter of the same harness
@@ -268,26 +277,16 @@ def _cloning_reference(net, optimiser, images, commands):
 
 
 def _cloning_no_zero_grad(net, optimiser, images, commands):
-    loss = ((net(images)[:, 0] - commands) ** 2).mean()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return _step(optimiser, ((net(images)[:, 0] - commands) ** 2).mean(), zero_grad=False)
 
 
 def _cloning_broadcast(net, optimiser, images, commands):
-    loss = ((net(images) - commands) ** 2).mean()  # (B, 1) - (B,) -> (B, B)
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    # (B, 1) - (B,) broadcasts to (B, B)
+    return _step(optimiser, ((net(images) - commands) ** 2).mean())
 
 
 def _cloning_sum(net, optimiser, images, commands):
-    loss = ((net(images)[:, 0] - commands) ** 2).sum()
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return _step(optimiser, ((net(images)[:, 0] - commands) ** 2).sum())
 
 
 NO_ZERO_GRAD = ("the gradients of an earlier step were kept: call optimiser.zero_grad() "
@@ -348,11 +347,7 @@ def _dqn_variant(use_target=True, huber=True, terminal=True, zero_grad=True, bes
             y = r + gamma * (1 - term if terminal else 1) * nxt
         q = q_net(s).gather(1, a[:, None])[:, 0]
         loss = F.smooth_l1_loss(q, y) if huber else F.mse_loss(q, y)
-        if zero_grad:
-            optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        return loss.item()
+        return _step(optimiser, loss, zero_grad)
     return update
 
 
@@ -516,11 +511,7 @@ def _critic_variant(tanh=True, terminal=True, use_targets=True, zero_grad=True):
             qc = target_critic if use_targets else critic
             y = r + gamma * (1 - term if terminal else 1) * qc(torch.cat([s2, a2], 1))[:, 0]
         loss = F.mse_loss(critic(torch.cat([s, a], 1))[:, 0], y)
-        if zero_grad:
-            optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        return loss.item()
+        return _step(optimiser, loss, zero_grad)
     return update
 
 
@@ -530,11 +521,7 @@ def _actor_variant(tanh=True, sign=1.0, zero_grad=True):
     def update(actor, critic, optimiser, states):
         out = actor(states)
         loss = -sign * critic(torch.cat([states, torch.tanh(out) if tanh else out], 1)).mean()
-        if zero_grad:
-            optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        return loss.item()
+        return _step(optimiser, loss, zero_grad)
     return update
 
 

@@ -36,6 +36,7 @@ from coursekit.driving.agents.common import (
     Observer,
     Policy,
     Stopwatch,
+    gradient_step,
     check_positive,
     torch_threads,
 )
@@ -153,11 +154,7 @@ def cloning_step(net, optimiser, images: torch.Tensor, commands: torch.Tensor) -
     commands ``net(images)[:, 0]`` (B,) and the expert's ``commands`` (B,), its gradient
     (from zero: ``optimiser.zero_grad()`` first) and one ``optimiser`` step. Returns the
     loss before the step, a float."""
-    loss = cloning_loss(net(images)[:, 0], commands)
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return gradient_step(optimiser, cloning_loss(net(images)[:, 0], commands))
 
 
 def train_cloning(images, labels, policy: Policy | None = None, epochs: int = 5,

@@ -40,8 +40,8 @@ from coursekit.driving.agents.networks import build_network, network_config
 from coursekit.driving.camera import make_observation
 from coursekit.threads import torch_threads
 
-__all__ = ["HEADS", "Observer", "Policy", "ReplayBuffer", "evaluate_policy", "load_policy",
-           "plot_record", "policy_from_data", "torch_threads"]
+__all__ = ["HEADS", "Observer", "Policy", "ReplayBuffer", "evaluate_policy", "gradient_step",
+           "load_policy", "plot_record", "policy_from_data", "torch_threads"]
 
 HEADS = ("linear", "tanh", "gaussian", "q")
 LOG_STD_RANGE = (-3.0, 0.5)  # the Gaussian head's log standard deviation is clamped to this
@@ -256,6 +256,15 @@ class Stopwatch:
 
     def __call__(self) -> float:
         return time.perf_counter() - self.start
+
+
+def gradient_step(optimiser, loss: torch.Tensor) -> float:
+    """One step of gradient descent on ``loss``: clear the gradients left by the previous step,
+    back-propagate, step. Returns the loss (before the step) as a float."""
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return loss.item()
 
 
 def check_positive(**values):

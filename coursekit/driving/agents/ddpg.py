@@ -29,6 +29,7 @@ from coursekit.driving.agents.common import (
     Policy,
     ReplayBuffer,
     Stopwatch,
+    gradient_step,
     check_positive,
     torch_threads,
 )
@@ -61,21 +62,14 @@ def ddpg_critic_update(critic, target_critic, target_actor, optimiser, batch,
     terminal; a (B, 1)), its gradient from zero and one ``optimiser`` (the critic's) step.
     Returns the loss before the step, a float."""
     loss = critic_loss(critic, target_critic, target_actor, batch, gamma)
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return gradient_step(optimiser, loss)
 
 
 def ddpg_actor_update(actor, critic, optimiser, states) -> float:
     """One actor update: the loss of :func:`actor_loss` on the batch's states, its gradient
     from zero and one ``optimiser`` (the actor's) step; the critic is only read. Returns
     the loss before the step, a float."""
-    loss = actor_loss(actor, critic, states)
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return gradient_step(optimiser, actor_loss(actor, critic, states))
 
 
 def soft_update(target, source, tau: float) -> None:

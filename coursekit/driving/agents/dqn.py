@@ -33,6 +33,7 @@ from coursekit.driving.agents.common import (
     Policy,
     ReplayBuffer,
     Stopwatch,
+    gradient_step,
     check_positive,
     torch_threads,
 )
@@ -92,11 +93,7 @@ def dqn_update(q_net, target_net, optimiser, batch, gamma: float) -> float:
     s, a, r, s2, terminal = batch
     with torch.no_grad():
         next_q = target_net(s2)
-    loss = dqn_loss(q_net(s), a, r, next_q, terminal, gamma)
-    optimiser.zero_grad()
-    loss.backward()
-    optimiser.step()
-    return loss.item()
+    return gradient_step(optimiser, dqn_loss(q_net(s), a, r, next_q, terminal, gamma))
 
 
 def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
