@@ -335,9 +335,14 @@ def _dqn_reference(q_net, target_net, optimiser, batch, gamma):
     return dqn_update(q_net, target_net, optimiser, batch, gamma)
 
 
-def _dqn_variant(use_target=True, huber=True, terminal=True, zero_grad=True, best=True):
+def _dqn_mistake(mistake: str):
+    """The DQN update with one typical ``mistake`` (never the right answer)."""
     import torch
     import torch.nn.functional as F
+
+    use_target, huber, terminal, zero_grad, best = (
+        mistake != m for m in ("q_net target", "mse", "no terminal", "no zero_grad", "taken"))
+    assert not all((use_target, huber, terminal, zero_grad, best)), mistake
 
     def update(q_net, target_net, optimiser, batch, gamma):
         s, a, r, s2, term = batch
@@ -353,15 +358,15 @@ def _dqn_variant(use_target=True, huber=True, terminal=True, zero_grad=True, bes
 
 _update_question("q4", "dqn_update", 3, _dqn_reference,
                  "The DQN update: TD target with a target network, Huber loss", [
-                     (_dqn_variant(use_target=False), "the targets come from q_net: compute "
+                     (_dqn_mistake("q_net target"), "the targets come from q_net: compute "
                       "max_a' Q(s', a') with target_net"),
-                     (_dqn_variant(huber=False), "a squared error: DQN's loss is the Huber "
+                     (_dqn_mistake("mse"), "a squared error: DQN's loss is the Huber "
                       "loss (F.smooth_l1_loss), linear for errors above 1"),
-                     (_dqn_variant(terminal=False), "the targets bootstrap after the car left "
+                     (_dqn_mistake("no terminal"), "the targets bootstrap after the car left "
                       "the road: multiply the next value by (1 - terminal)"),
-                     (_dqn_variant(best=False), "the target uses Q(s', a) of the action "
+                     (_dqn_mistake("taken"), "the target uses Q(s', a) of the action "
                       "taken: it is the max over the next actions"),
-                     (_dqn_variant(zero_grad=False), NO_ZERO_GRAD),
+                     (_dqn_mistake("no zero_grad"), NO_ZERO_GRAD),
                  ])
 
 
@@ -410,10 +415,15 @@ def run_reinforce_case(answer, log_prob, rewards, mask, gamma):
     return float(loss.detach()), lp.grad.numpy().copy()
 
 
-def _reinforce_variant(baseline=True, normalise=True, to_go=True, masked=True):
+def _reinforce_mistake(mistake: str):
+    """The REINFORCE loss with one typical ``mistake`` (never the right answer)."""
     import torch
 
     from coursekit.driving.agents.reinforce import rewards_to_go
+
+    baseline, normalise, to_go, masked = (
+        mistake != m for m in ("no baseline", "not normalised", "whole return", "unmasked"))
+    assert not all((baseline, normalise, to_go, masked)), mistake
 
     def loss(log_prob, rewards, mask, gamma):
         m = mask.float() if masked else torch.ones_like(log_prob)
@@ -451,13 +461,13 @@ def _judge_reinforce(case, expected, got):
 
 
 diagnose(_q5, [
-    (_reinforce_variant(to_go=False), "every step is weighted by the whole episode's return: "
+    (_reinforce_mistake("whole return"), "every step is weighted by the whole episode's return: "
      "use the reward-to-go G_t, the rewards from step t on"),
-    (_reinforce_variant(baseline=False), "no baseline: subtract b_t, the mean of G_t over the "
+    (_reinforce_mistake("no baseline"), "no baseline: subtract b_t, the mean of G_t over the "
      "cars still driving at step t"),
-    (_reinforce_variant(normalise=False), "the advantages are not divided by their root mean "
+    (_reinforce_mistake("not normalised"), "the advantages are not divided by their root mean "
      "square"),
-    (_reinforce_variant(masked=False), "the steps after a car left the road count: use the "
+    (_reinforce_mistake("unmasked"), "the steps after a car left the road count: use the "
      "mask (in the returns, the baseline, the normalisation and the mean)"),
 ], _judge_reinforce)
 
@@ -499,9 +509,14 @@ def _actor_reference(actor, critic, optimiser, states):
     return ddpg_actor_update(actor, critic, optimiser, states)
 
 
-def _critic_variant(tanh=True, terminal=True, use_targets=True, zero_grad=True):
+def _critic_mistake(mistake: str):
+    """The DDPG critic update with one typical ``mistake`` (never the right answer)."""
     import torch
     import torch.nn.functional as F
+
+    tanh, terminal, use_targets, zero_grad = (
+        mistake != m for m in ("no tanh", "no terminal", "no targets", "no zero_grad"))
+    assert not all((tanh, terminal, use_targets, zero_grad)), mistake
 
     def update(critic, target_critic, target_actor, optimiser, batch, gamma):
         s, a, r, s2, term = batch
@@ -515,8 +530,13 @@ def _critic_variant(tanh=True, terminal=True, use_targets=True, zero_grad=True):
     return update
 
 
-def _actor_variant(tanh=True, sign=1.0, zero_grad=True):
+def _actor_mistake(mistake: str):
+    """The DDPG actor update with one typical ``mistake`` (never the right answer)."""
     import torch
+
+    tanh, zero_grad = mistake != "no tanh", mistake != "no zero_grad"
+    sign = -1.0 if mistake == "descends" else 1.0
+    assert not (tanh and zero_grad and sign == 1.0), mistake
 
     def update(actor, critic, optimiser, states):
         out = actor(states)
@@ -527,21 +547,21 @@ def _actor_variant(tanh=True, sign=1.0, zero_grad=True):
 
 _update_question("q6a", "ddpg_critic_update", 2, _critic_reference,
                  "The DDPG critic update", [
-                     (_critic_variant(tanh=False), "the target actor's raw output was used as "
+                     (_critic_mistake("no tanh"), "the target actor's raw output was used as "
                       "the next command: the command is tanh(target_actor(s'))"),
-                     (_critic_variant(use_targets=False), "the target comes from the critic "
+                     (_critic_mistake("no targets"), "the target comes from the critic "
                       "being trained: use target_critic (and target_actor)"),
-                     (_critic_variant(terminal=False), "the targets bootstrap after the car "
+                     (_critic_mistake("no terminal"), "the targets bootstrap after the car "
                       "left the road: multiply by (1 - terminal)"),
-                     (_critic_variant(zero_grad=False), NO_ZERO_GRAD),
+                     (_critic_mistake("no zero_grad"), NO_ZERO_GRAD),
                  ])
 _update_question("q6b", "ddpg_actor_update", 2, _actor_reference,
                  "The DDPG actor update", [
-                     (_actor_variant(tanh=False), "the critic was given the actor's raw output: "
+                     (_actor_mistake("no tanh"), "the critic was given the actor's raw output: "
                       "the command is tanh(actor(s))"),
-                     (_actor_variant(sign=-1.0), "the actor descends the critic: minimise "
+                     (_actor_mistake("descends"), "the actor descends the critic: minimise "
                       "-mean Q(s, tanh(actor(s)))"),
-                     (_actor_variant(zero_grad=False), NO_ZERO_GRAD),
+                     (_actor_mistake("no zero_grad"), NO_ZERO_GRAD),
                  ])
 
 
