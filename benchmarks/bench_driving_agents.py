@@ -35,6 +35,10 @@ Settings (the lab's longer settings):
   updates; DDPG (state): 16 cars, 4000 steps;
 * DQN (camera), with ``--camera-rl``: ``train_dqn(observation={"mode": "camera"})``, 16
   cars, 3000 steps (epsilon 1 -> 0.05 over the first 1500), otherwise the defaults;
+* REINFORCE (camera), with ``--camera-rl``: ``REINFORCE_CAMERA``: 16 cars x 200 steps, 150
+  updates, lr 1e-3, a thinner PilotNet (8, 16, 16, 16 filters, one hidden layer of 64: a
+  third of the default's cost per image; every update back-propagates through up to 3200
+  images);
 * DDPG (camera), with ``--camera-rl``: ``train_ddpg(observation={"mode": "camera"},
   actor_lr=1e-4)``, 16 cars, 4000 steps: a PilotNet actor and the default critic (an MLP
   of the pixels and the command). At the default actor_lr = 1e-3 the actor's tanh saturates
@@ -70,8 +74,9 @@ from coursekit.driving.agents import (
 
 LAPS = 2
 #: REINFORCE from the camera (6.S191's VISTA lab trains its policy-gradient agent from pixels)
-REINFORCE_CAMERA = {"observation": {"mode": "camera"}, "iterations": 120, "n_cars": 32,
-                    "horizon": 200, "lr": 1e-3}
+REINFORCE_CAMERA = {"observation": {"mode": "camera"}, "iterations": 150, "n_cars": 16,
+                    "horizon": 200, "lr": 1e-3,
+                    "network": {"channels": [8, 16, 16, 16], "hidden": [64]}}
 OUT = Path(__file__).with_name("results_driving_agents.md")
 
 
