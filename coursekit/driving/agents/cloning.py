@@ -75,7 +75,7 @@ def _drive(driver, labeler, tracks, steps, n_cars, observer, seed, progress=Fals
     sim = DrivingSim(tracks, n_cars=n_cars, max_steps=1000)
     sim.reset(seed=rng)
     obs, labels, episodes = [], [], []
-    for _ in tqdm(range(steps), desc=desc, disable=not progress, leave=False):
+    for _ in tqdm(range(steps), desc=desc, disable=not progress):
         obs.append(observer.observe(sim))
         labels.append(np.asarray(labeler(sim), dtype=np.float32))
         sim.step(driver(sim, obs[-1]))
@@ -179,7 +179,7 @@ def train_cloning(images, labels, policy: Policy | None = None, epochs: int = 5,
     generator = torch.Generator().manual_seed(seed)
     clock, record = Stopwatch(), policy.record
     with torch_threads(1):
-        for _ in tqdm(range(epochs), desc="cloning", disable=not progress, leave=False):
+        for _ in tqdm(range(epochs), desc="cloning", disable=not progress):
             order, total = torch.randperm(len(x), generator=generator), 0.0
             for batch in order.split(batch_size):
                 total += float(step(policy.net, optimiser, x[batch], y[batch])) * len(batch)
