@@ -355,12 +355,43 @@ _COLOURS = {"free": (235, 235, 235), "wall": (60, 60, 60), "cliff": (140, 90, 60
 class GridWorldEnv(gym.Env):
     """A :class:`GridWorld` (or any :class:`~coursekit.mdp.TabularMDP`) as a Gymnasium env.
 
-    Observations are state indices (``Discrete(S)``), actions ``Discrete(A)``. Rewards are
-    sampled outcome by outcome, exactly as the MDP's ``P`` and ``R`` describe, so learning from
-    this env converges to the values that planning computes. ``terminated`` is true after the
-    exit action in a terminal (AIMA/Berkeley convention) or on entering a terminal (Gymnasium
-    convention); ``truncated`` after ``max_steps`` steps if given. ``info["prob"]`` is the
-    probability of the outcome that happened.
+    ## Description
+    The agent walks the grid of ``world`` (default: AIMA's 4x3 robot in a room, Figure 17.1,
+    ``robot_in_a_room()``), slipping sideways with the world's ``noise``. Learning from this
+    env converges to the values that planning on ``world`` computes: every outcome is drawn
+    exactly as the MDP's ``P`` and ``R`` describe.
+
+    ## Action Space
+    ``Discrete(A)``: for a grid world ``0 = up, 1 = right, 2 = down, 3 = left`` (``ACTIONS``).
+
+    ## Observation Space
+    ``Discrete(S)``: the state index, the non-wall cells numbered row by row from the top-left
+    (``world.cell(s)`` is its (row, col)).
+
+    ## Rewards
+    The MDP's ``R``: ``step_reward`` for a move, ``cliff_reward`` for stepping on a cliff, a
+    terminal's reward on its exit action (AIMA/Berkeley convention, ``exit_action=True``) or on
+    entering it (Gymnasium's convention).
+
+    ## Starting State
+    The world's start cell ``S`` (``world.start``), always.
+
+    ## Episode End
+    Terminated after the exit action in a terminal, or on entering a terminal when the world
+    has no exit action. Truncated after ``max_steps`` steps when given;
+    ``gymnasium.make("coursekit/GridWorld-v0")`` truncates after 100 steps (argument
+    ``max_episode_steps``). ``info["prob"]`` is the probability of the outcome that happened.
+
+    ## Arguments
+    ``world``: a ``GridWorld`` or ``TabularMDP`` (default ``robot_in_a_room()``);
+    ``render_mode``: None, ``"ansi"`` (the map as text, ``A`` the agent) or ``"rgb_array"``;
+    ``max_steps``: truncate after that many steps (default None); ``cell_pixels``: the size of a
+    cell in ``rgb_array`` pictures (default 32)::
+
+        gymnasium.make("coursekit/GridWorld-v0", world=cliff_walking(), max_episode_steps=500)
+
+    ## Version History
+    * v0: the first version (registered on ``import coursekit``, 100-step limit).
     """
 
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
@@ -442,7 +473,3 @@ class GridWorldEnv(gym.Env):
         image[r * px + m:(r + 1) * px - m, c * px + m:(c + 1) * px - m] = _COLOURS["agent"]
         return image
 
-
-# ``gymnasium.make("coursekit/GridWorld-v0", world=robot_in_a_room())`` works after importing us.
-if "coursekit/GridWorld-v0" not in gym.registry:
-    gym.register(id="coursekit/GridWorld-v0", entry_point="coursekit.gridworld:GridWorldEnv")

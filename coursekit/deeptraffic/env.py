@@ -33,6 +33,7 @@ from gymnasium.vector.utils import batch_space
 from coursekit.deeptraffic.config import N_ACTIONS, DeepTrafficConfig
 from coursekit.deeptraffic.decisions import DecisionSim
 from coursekit.deeptraffic.policy import as_policy
+from coursekit.envs import check_autoreset_mode, final_obs_info
 
 __all__ = ["DeepTrafficEnv", "DeepTrafficVectorEnv"]
 
@@ -72,7 +73,54 @@ class _Episodes:
 
 
 class DeepTrafficEnv(gym.Env):
-    """One DeepTraffic road; the agent drives the ego car (see the module docstring)."""
+    """One DeepTraffic road (MIT 6.S094); the agent drives the ego car.
+
+    ## Description
+    The original browser game, frame for frame (``coursekit.deeptraffic.sim``): a 7-lane road
+    with 19 other cars; the ego decides every 30 frames (one second of the game) and is
+    scored by its average speed in mph. ``gymnasium.make("coursekit/DeepTraffic-v0")``.
+
+    ## Action Space
+    ``Discrete(5)``: 0 no action, 1 accelerate, 2 decelerate, 3 lane change left, 4 lane
+    change right (the game's safety system may refuse or slow a move, as in the original).
+
+    ## Observation Space
+    ``Box(-1, 1, (n_inputs,), float64)``, the original's learning input: the cut-out of
+    ``2*lanes_side + 1`` lanes x ``patches_ahead + patches_behind`` patches around the ego, lane
+    by lane (default 3 x 10 = 30 values); an empty patch is 1.0, a car's patch its speed/100,
+    off the road 0 (a car rolling backwards, a quirk kept from the original, gives a tiny
+    negative value, hence the low bound -1).
+
+    ## Rewards
+    The game's: ``(sum over the step's 30 frames of the ego's speed c*a in px per frame - 60)
+    / 20``, so 0 at 40 mph and +1 per 2/3 mph above it (the last step of an episode can be
+    shorter; the same formula on its frames). ``info["speeds_mph"]`` holds the ego's speed in
+    every frame of the step.
+
+    ## Starting State
+    A fresh road as the original builds one: the ego in lane 3 at 80 mph, the other cars at
+    random free cells with random speeds, from a run number and constructor draws taken from
+    ``np_random`` (same seed, same road).
+
+    ## Episode End
+    Never terminated (DeepTraffic has no crashes). Truncated after ``frames`` frames (default
+    2000, one evaluation run of the 2018 protocol: 67 decisions); that step's
+    ``info["score"]`` is the run's score in mph.
+
+    ## Arguments
+    ``config``: a ``DeepTrafficConfig``, or its fields as keyword arguments ``lanes_side=1``,
+    ``patches_ahead=10``, ``patches_behind=0``, ``other_agents=0`` (extra red cars, driven by
+    ``other_policy``: an action, a batch policy or a trained net; default 0, no action);
+    ``frames``: frames per episode (default 2000); ``render_mode``: None or ``"rgb_array"``
+    (the road as the game draws it, (640, 192, 3) uint8; ``env.render_overlay``: None,
+    "learning input", "safety system" or "full map")::
+
+        gymnasium.make("coursekit/DeepTraffic-v0", lanes_side=2, patches_ahead=20)
+        gymnasium.make_vec("coursekit/DeepTraffic-v0", num_envs=64)   # DeepTrafficVectorEnv
+
+    ## Version History
+    * v0: the first version.
+    """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
@@ -118,12 +166,25 @@ class DeepTrafficEnv(gym.Env):
 
 
 class DeepTrafficVectorEnv(VectorEnv):
-    """``num_envs`` DeepTraffic roads stepped together; the agents drive the egos."""
+    """``num_envs`` DeepTraffic roads stepped together (one numpy call a frame for all roads);
+    the agents drive the egos.
+
+    Spaces, rewards, starting states and episode ends are those of ``DeepTrafficEnv``, batched:
+    actions ``MultiDiscrete([5] * num_envs)``, observations (num_envs, n_inputs). All roads
+    start and end together. ``autoreset_mode``: ``AutoresetMode.NEXT_STEP`` (default,
+    Gymnasium's): the step after the end starts new roads, ignoring its actions, and returns
+    their first observations with reward 0; ``AutoresetMode.SAME_STEP``: the last step
+    already returns the new roads' first observations, the final ones in
+    ``info["final_obs"]`` (what Stable-Baselines3 expects, see ``coursekit.sb3``). The other
+    arguments are ``DeepTrafficEnv``'s.
+    """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 8, config: DeepTrafficConfig | None = None,
-                 frames: int = 2000, other_policy=0, **config_kwargs):
+                 frames: int = 2000, other_policy=0,
+                 autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP, **config_kwargs):
+        self.metadata = {**self.metadata, "autoreset_mode": check_autoreset_mode(autoreset_mode)}
         self._episodes = _Episodes(num_envs, config, frames, other_policy, config_kwargs)
         self.config = self._episodes.decisions.config
         self.num_envs = self._episodes.decisions.n_roads
@@ -152,8 +213,11 @@ class DeepTrafficVectorEnv(VectorEnv):
             raise ValueError(f"actions must be {n} integers 0..4, got {actions!r}")
         obs, reward, speeds, done = self._episodes.advance(actions.astype(np.int64))
         info = {"speeds_mph": speeds[:, 0]}
+        obs = obs[:, 0].copy()
         if done:
             info["score"] = self._episodes.decisions.scores()
             self._needs_reset = True
-        return (obs[:, 0].copy(), reward[:, 0].copy(), np.zeros(n, dtype=bool),
-                np.full(n, done), info)
+            if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+                info.update(final_obs_info(obs, np.ones(n, dtype=bool)))
+                obs, _ = self.reset()
+        return obs, reward[:, 0].copy(), np.zeros(n, dtype=bool), np.full(n, done), info

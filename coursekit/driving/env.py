@@ -1,42 +1,9 @@
 """Gymnasium environments: one car (``DrivingEnv``), or many cars in lock-step
-(``VectorDrivingEnv``).
+(``VectorDrivingEnv``); the class docstrings say what they observe, reward and end.
 
-``DrivingEnv(observation="camera", seed=0)``
-
-* action: ``Box(-1, 1, (1,), float32)``, the steering command (positive turns left, see
-  ``car.py``); with ``speed_control=True``, ``Box(-1, 1, (2,))``: [steering, throttle].
-  Commands outside [-1, 1] are clipped; an action of the wrong shape or with NaN raises a
-  ValueError.
-* observation: ``"camera"`` (uint8 (32, 64) by default), ``"topdown"``, ``"rays"`` or
-  ``"state"`` (see ``camera.py``; options such as ``height=64, width=128`` or
-  ``offsets=(1, 0, -1)`` go to the observation), or an observation object (``Camera(...)``).
-* reward: progress along the centre line this step, in metres (0.5 m a step when driving
-  well at the default 10 m/s and dt = 0.05 s).
-* terminated: the car left the road. truncated: ``max_steps`` steps (default 1000, 50 s), or
-  ``max_laps`` laps when set.
-* tracks: every episode picks one of ``tracks`` at random: "train" (default:
-  ``training_tracks(n_tracks)``, 16 of them), "heldout", a list of tracks / names / seeds, or
-  ``track=...`` for always the same one. ``start="random"`` starts at a random point of the
-  track slightly off the centre line, ``"line"`` on the start line.
-* seeding: ``reset(seed=s)`` seeds the episode (track, start); the constructor's ``seed`` is
-  used by the first ``reset()`` without a seed. Same seed, same episode.
-* info: ``distance`` (m driven along the track in this episode), ``lateral`` (m), ``laps``;
-  at the end of an episode also ``metrics`` (``DrivingMetrics.summary()``).
-* ``render_mode="rgb_array"``: the track from above with the car and its trail next to the
-  camera image (``render.frame_image``), an RGB uint8 array.
-* ``env.sim`` is the underlying one-car ``DrivingSim`` (its state is the expert's input:
-  ``expert_steering(env)``).
-
-``VectorDrivingEnv(num_envs, observation="camera", seed=0)`` is a Gymnasium ``VectorEnv`` of
-``num_envs`` cars in one ``DrivingSim`` (each on its own random track of the set): one step is
-a few numpy calls for all cars. Actions: (num_envs, 1) or (num_envs,) steering commands (or
-(num_envs, 2) with speed control). It **autoresets in "next step" mode** (Gymnasium 1.x's
-default, ``AutoresetMode.NEXT_STEP``): the step after a car's episode ended resets that car,
-ignoring its action, and returns its first observation with reward 0 and terminated =
-truncated = False. Until then ``env.sim.metrics()`` still holds the finished episode's metrics.
-
-Both are registered: ``gymnasium.make("coursekit/Driving-v0", observation="rays")`` and
-``gymnasium.make_vec("coursekit/Driving-v0", num_envs=8)``.
+Registered (``coursekit.envs``): ``gymnasium.make("coursekit/Driving-v0", observation="rays")``,
+``gymnasium.make_vec("coursekit/Driving-v0", num_envs=8)``, and ``coursekit/DrivingImage-v0``,
+the camera as a (64, 128, 1) image for CNN libraries such as Stable-Baselines3.
 """
 
 from __future__ import annotations
@@ -49,11 +16,12 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from coursekit.driving.camera import make_observation
+from coursekit.driving.camera import Camera, make_observation
 from coursekit.driving.car import CarParams
 from coursekit.driving.ground import TrackSet
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import get_track, heldout_tracks, training_tracks
+from coursekit.envs import check_autoreset_mode, final_obs_info, register_envs
 
 __all__ = ["ENV_ID", "DrivingEnv", "VectorDrivingEnv", "register"]
 
@@ -77,14 +45,30 @@ def _track_set(tracks, track, n_tracks) -> TrackSet:
     return TrackSet([get_track(t) for t in tracks])
 
 
+class _Image:
+    """The camera as image libraries take it: uint8 (H, W, C), channel last (Gymnasium's and
+    SB3's convention for images), C = 1, or one channel per camera with ``offsets``."""
+
+    def __init__(self, camera: Camera):
+        self.camera = camera
+        self.space = spaces.Box(0, 255, (camera.height, camera.width, camera.n_cameras),
+                                dtype=np.uint8)
+
+    def observe(self, sim) -> np.ndarray:
+        images = self.camera.observe(sim)  # (N, H, W) or (N, n_cameras, H, W)
+        return images[..., None] if self.camera.offsets is None else np.moveaxis(images, 1, -1)
+
+
 def _observer(observation, speed_control, options):
     if isinstance(observation, str):
+        if observation == "image":
+            return _Image(make_observation("camera", **options))
         return make_observation(observation, speed=speed_control, **options)
     if options:
         raise ValueError("observation options are for a mode name, not an observation object")
     if not hasattr(observation, "observe") or not hasattr(observation, "space"):
-        raise ValueError(f"observation must be 'camera', 'topdown', 'rays', 'state' or an "
-                         f"observation object, got {observation!r}")
+        raise ValueError(f"observation must be 'camera', 'image', 'topdown', 'rays', 'state' "
+                         f"or an observation object, got {observation!r}")
     return observation
 
 
@@ -111,7 +95,63 @@ def _split_actions(sim, actions, n_cars):
 
 
 class DrivingEnv(gym.Env):
-    """One car on a track, seen through the chosen observation (see the module docstring)."""
+    """One car on a track, seen through the chosen observation.
+
+    ## Description
+    A kinematic bicycle-model car (``car.py``) at a constant 10 m/s by default, on one of a
+    set of closed tracks painted on the ground (``tracks.py``, ``ground.py``), stepped every
+    dt = 0.05 s. The task of end-to-end driving (PilotNet): steer from what the car sees.
+    ``gymnasium.make("coursekit/Driving-v0")``; ``coursekit/DrivingImage-v0`` is the same env
+    with ``observation="image", height=64, width=128``.
+
+    ## Action Space
+    ``Box(-1, 1, (1,), float32)``: the steering command (positive turns left, see ``car.py``);
+    with ``speed_control=True`` ``Box(-1, 1, (2,), float32)``: [steering, throttle]. Commands
+    outside [-1, 1] are clipped; an action of the wrong shape or with NaN raises a ValueError.
+
+    ## Observation Space
+    ``observation`` (see ``camera.py``):
+
+    * ``"camera"``: ``Box(0, 255, (32, 64), uint8)``, a grayscale front camera, row 0 at the
+      top; ``height``, ``width``, ``fov``, ``pitch``, ``offsets=(1, 0, -1)`` (three cameras:
+      (3, H, W)) as keyword options;
+    * ``"image"``: the camera as image libraries take it, ``Box(0, 255, (H, W, C), uint8)``,
+      channel last (C = 1, or the cameras with ``offsets``);
+    * ``"topdown"``: ``Box(0, 255, (32, 32), uint8)``, an ego-centred view from above;
+    * ``"rays"``: ``Box(0, 30, (11,), float32)``, distances to the road's edge in m;
+    * ``"state"``: ``float32`` [lateral offset, heading error, curvature at 0, 5, 10, 20 m
+      ahead] (+ speed with speed control);
+    * or an observation object (``Camera(...)``, anything with ``.space`` and ``.observe``).
+
+    ## Rewards
+    The progress along the centre line this step, in metres (0.5 m a step when driving well
+    at 10 m/s; negative when driving backwards).
+
+    ## Starting State
+    ``start="random"`` (default): a random track of the set, a random point on it, slightly
+    off the centre line and off its heading; ``"line"``: on the start line.
+
+    ## Episode End
+    Terminated when the car leaves the road. Truncated after ``max_steps`` steps (default
+    1000, 50 s), or ``max_laps`` laps when set. ``info``: ``distance`` (m along the track this
+    episode), ``lateral`` (m), ``laps``; at the end also ``metrics``
+    (``DrivingMetrics.summary()``).
+
+    ## Arguments
+    ``observation``, its options as keyword arguments (above); ``tracks``: "train" (default,
+    ``training_tracks(n_tracks)``, 16 tracks), "heldout", or a list of tracks / names / seeds,
+    one picked at random every episode; ``track``: always that one; ``seed``: used by the first
+    ``reset()`` without a seed (``reset(seed=s)`` seeds the episode's track and start: same
+    seed, same episode); ``max_steps``, ``max_laps``; ``speed_control``; ``start``;
+    ``params``: ``CarParams``; ``render_mode``: None or ``"rgb_array"`` (the track from above
+    with the car and its trail, next to the camera image). ``env.sim`` is the one-car
+    ``DrivingSim`` (the expert's input: ``expert_steering(env)``)::
+
+        gymnasium.make("coursekit/Driving-v0", observation="rays", tracks="heldout")
+
+    ## Version History
+    * v0: the first version; ``coursekit/DrivingImage-v0`` added with the "image" observation.
+    """
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 20}
 
@@ -182,7 +222,21 @@ class DrivingEnv(gym.Env):
 
 
 class VectorDrivingEnv(VectorEnv):
-    """``num_envs`` cars stepped together (see the module docstring)."""
+    """``num_envs`` cars in one ``DrivingSim``, each on its own random track of the set: one
+    step is a few numpy calls for all cars.
+
+    Spaces, rewards, starts and episode ends are ``DrivingEnv``'s, batched; the arguments are
+    ``DrivingEnv``'s (no render mode) and ``autoreset_mode``. Actions: (num_envs, 1) or
+    (num_envs,) steering commands, (num_envs, 2) with speed control. ``autoreset_mode``:
+
+    * ``AutoresetMode.NEXT_STEP`` (default, Gymnasium's): the step after a car's episode ended
+      resets that car, ignoring its action, and returns its first observation with reward 0
+      and terminated = truncated = False. Until then ``env.sim.metrics()`` still holds the
+      finished episode's metrics.
+    * ``AutoresetMode.SAME_STEP``: the step that ends a car's episode already returns its new
+      first observation, the last one in ``info["final_obs"]`` (what Stable-Baselines3
+      expects, see ``coursekit.sb3``).
+    """
 
     metadata: ClassVar[dict] = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -190,7 +244,9 @@ class VectorDrivingEnv(VectorEnv):
                  n_tracks: int = 16, seed: int | None = None, max_steps: int = 1000,
                  max_laps: float | None = None, speed_control: bool = False,
                  start: str = "random", params: CarParams | None = None,
+                 autoreset_mode: AutoresetMode = AutoresetMode.NEXT_STEP,
                  **observation_options):
+        self.metadata = {**self.metadata, "autoreset_mode": check_autoreset_mode(autoreset_mode)}
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -232,15 +288,18 @@ class VectorDrivingEnv(VectorEnv):
         reward, terminated, truncated = sim.step(steering, throttle)
         if self._autoreset.any():
             self._restart(np.flatnonzero(self._autoreset))
-        self._autoreset = terminated | truncated
-        return self.observer.observe(sim), reward, terminated, truncated, {}
+        done = terminated | truncated
+        obs, info = self.observer.observe(sim), {}
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            if done.any():
+                info = final_obs_info(obs, done)
+                self._restart(np.flatnonzero(done))
+                obs = self.observer.observe(sim)
+        else:
+            self._autoreset = done
+        return obs, reward, terminated, truncated, info
 
 
 def register() -> None:
-    """Register ``coursekit/Driving-v0`` with Gymnasium (done on import; idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(ENV_ID, entry_point="coursekit.driving.env:DrivingEnv",
-                     vector_entry_point="coursekit.driving.env:VectorDrivingEnv")
-
-
-register()
+    """Register the coursekit envs with Gymnasium (done by ``import coursekit``; idempotent)."""
+    register_envs()
