@@ -48,6 +48,7 @@ try:
 except ImportError:  # run from a checkout without an installed package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coursekit.course import trained_net
 from coursekit.deeptraffic import Simulation, evaluate, evaluate_many
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,7 +88,7 @@ def speeds(quick: bool) -> dict:
     for n_roads in (1, 64, 500):
         n_frames = (50 if quick else 1000) if n_roads > 1 else (200 if quick else 5000)
         out[f"fps {n_roads}"] = frames_per_second(n_roads, n_frames)
-    net = FIXTURES / "trained_net_default.json"
+    net = trained_net("default")
     for what, policy, mode in (("fast, constant 0", 0, "fast"),
                                ("fast, default network", net, "fast"),
                                ("exact, constant 0", 0, "exact")):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from coursekit.cli import main
+from coursekit.course import trained_net
 from coursekit.deeptraffic import (
     DeepTrafficConfig,
     Simulation,
@@ -17,7 +18,7 @@ from coursekit.deeptraffic import (
 )
 from coursekit.deeptraffic.env import DeepTrafficEnv
 
-NET = Path(__file__).parent / "fixtures" / "deeptraffic" / "trained_net_default.json"
+NET = trained_net("default")
 
 
 def _sim(frames=90, n_roads=1, config=None, policy=0):

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coursekit.course import trained_net
 from coursekit.deeptraffic import DeepTrafficConfig, Simulation, evaluate, from_convnetjs
 from coursekit.deeptraffic.config import PATCHES
 from coursekit.deeptraffic.decisions import DecisionSim
@@ -261,7 +262,7 @@ def _convnetjs_forward(net, x):
 
 
 def test_convnetjs_network_gives_the_originals_outputs():
-    path = FIXTURES / "trained_net_default.json"
+    path = trained_net("default")
     raw = json.loads(path.read_text())
     net = from_convnetjs(path)
     inputs = np.random.default_rng(0).choice([0.0, 1.0, 0.016, 0.023, 0.032, 0.04], (64, 30))
