@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	# Pinned on purpose: unpinned, pip would pull a multi-GB CUDA build of torch.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,cluster]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,cluster]'  # [dev] = [course,sb3] + the test tools
 	$(BIN)/python -m ipykernel install --sys-prefix --name coursekit --display-name "Python (coursekit)"
 	@# JupyterLab settings (an editable install skips pyproject's data-files): save widget state
 	mkdir -p $(VENV)/share/jupyter/lab/settings/overrides.d

@@ -1,16 +1,64 @@
-"""The ``coursekit`` command line: ``coursekit demo``, ``coursekit assign``, ``coursekit grade``,
-``coursekit deeptraffic watch|evaluate|train|leaderboard``, ``coursekit driving watch``."""
+"""The ``coursekit`` command line (also ``python -m coursekit``): ``coursekit init``,
+``coursekit demo``, ``coursekit assign``, ``coursekit grade``,
+``coursekit deeptraffic watch|evaluate|train|leaderboard``, ``coursekit driving watch``.
+
+Bad input ends in one line ``error: what was wrong and what was expected`` and exit status 2.
+Progress bars show only when stderr is a terminal, and never with ``--no-progress``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import sys
+from pathlib import Path
+
+from coursekit import __version__
+
+
+def _progress(args) -> bool:
+    """Progress bars: on in a terminal, off in logs (stderr not a terminal) or --no-progress."""
+    return not args.no_progress and sys.stderr.isatty()
+
+
+def check_output_path(path: str, allowed, what: str) -> None:
+    """An ``--out`` file: its extension one of ``allowed`` and its folder there (a ValueError
+    saying what was expected)."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    if suffix not in allowed:
+        raise ValueError(f"--out must be {what}, got {path!r}")
+    if not Path(path).parent.is_dir():
+        raise ValueError(f"--out {path!r}: no such folder {str(Path(path).parent)!r}")
+
+
+def _init(args) -> int:
+    from coursekit.course import init_course
+
+    try:
+        done = init_course(args.folder, kernel=not args.no_kernel)
+    except (FileNotFoundError, NotADirectoryError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"copied {len(done['copied'])} notebooks into {args.folder}/labs and "
+          f"{args.folder}/lectures" + (f", kept {len(done['kept'])} already there"
+                                       if done["kept"] else ""))
+    if "kernel" in done:
+        print(f"registered the Jupyter kernel 'coursekit' ({done['kernel'][0]})")
+    return 0
 
 
 def _demo(args) -> int:
+    from matplotlib.figure import Figure
+
     from coursekit import demos
 
+    formats = Figure().canvas.get_supported_filetypes()
+    try:
+        check_output_path(args.out, formats, "an image file matplotlib writes (" +
+                      ", ".join(f".{f}" for f in sorted(formats)) + ")")
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     figure = {"step-rewards": demos.step_rewards_figure, "regimes": demos.regimes_figure}[args.name]
     path = figure(out=args.out)
     print(f"wrote {path}")
@@ -36,20 +84,21 @@ def _assign(args) -> int:
 
 
 def _grade(args) -> int:
-    from coursekit.grading import GradeOptions, grade
+    from coursekit.grading import GradeOptions, grade, resolve_lab
 
     options = GradeOptions(timeout=args.timeout, memory=args.memory, seed=args.seed,
                            cell_timeout=args.cell_timeout or min(120.0, args.timeout),
                            sandbox=not args.no_sandbox)
     try:
+        lab = str(resolve_lab(args.lab, args.solutions))
         if args.scheduler:
             from coursekit.grading.remote import grade_on_cluster
 
-            records = grade_on_cluster(args.lab, args.submissions, args.out, args.scheduler,
-                                       options=options)
+            records = grade_on_cluster(lab, args.submissions, args.out, args.scheduler,
+                                       options=options, progress=_progress(args))
         else:
-            records = grade(args.lab, args.submissions, args.out, workers=args.workers,
-                            options=options)
+            records = grade(lab, args.submissions, args.out, workers=args.workers,
+                            options=options, progress=_progress(args))
     except (FileNotFoundError, NotADirectoryError, ValueError, ImportError,
             ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -61,9 +110,7 @@ def _grade(args) -> int:
 
 
 def _deeptraffic_policy(text: str):
-    """POLICY on the command line: an action number 0..4 or a ConvNetJS .json file."""
-    from pathlib import Path
-
+    """POLICY on the command line: an action number 0..4, a net file or a ConvNetJS file."""
     if text.strip().lstrip("-").isdigit():
         action = int(text)
         if not 0 <= action <= 4:
@@ -77,9 +124,18 @@ def _deeptraffic_policy(text: str):
         from coursekit.deeptraffic import load_agent
 
         return load_agent(text)
+    if Path(text).suffix != ".json":
+        raise ValueError(f"POLICY must be an action 0..4, a net file (.pt) or a ConvNetJS "
+                         f"network file (.json), got {text}")
+    import json
+
     from coursekit.deeptraffic import from_convnetjs
 
-    return from_convnetjs(text)
+    try:
+        return from_convnetjs(text)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{text} is not a ConvNetJS network file (the JSON text of "
+                         f"Net.toJSON()): {exc}") from None
 
 
 def _deeptraffic_config(args, policy=None):
@@ -101,6 +157,7 @@ def _deeptraffic_watch(args) -> int:
     from coursekit.deeptraffic.render import check_overlay, save_gif
 
     try:
+        check_output_path(args.out, ("gif",), "a .gif file")
         overlay = check_overlay(args.overlay)
         policy = _deeptraffic_policy(args.policy)
         config = _deeptraffic_config(args, policy)
@@ -122,7 +179,7 @@ def _deeptraffic_evaluate(args) -> int:
         config = _deeptraffic_config(args, policy)
         result = evaluate(policy, runs=args.runs, frames=args.frames, mode=args.mode,
                           config=config, protocol=args.protocol, seed=args.seed,
-                          progress=args.progress)
+                          progress=_progress(args))
     except (ValueError, TypeError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -142,7 +199,8 @@ def _deeptraffic_train(args) -> int:
         if args.iterations is not None:
             config = dataclasses.replace(config, train_iterations=args.iterations)
         agent = train(config, seed=args.seed, faithful=not args.modern, n_roads=args.roads,
-                      checkpoint=args.out, checkpoint_every=max(1, config.train_iterations // 10))
+                      checkpoint=args.out, checkpoint_every=max(1, config.train_iterations // 10),
+                      progress=_progress(args))
     except (ValueError, TypeError, FileNotFoundError, NetFileError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -151,7 +209,7 @@ def _deeptraffic_train(args) -> int:
           f"({'modern' if args.modern else 'faithful'} mode, {agent.record['n_roads']} roads); "
           f"wrote {args.out}")
     if args.evaluate:
-        result = evaluate(agent, mode="fast", config=config.game, progress=True)
+        result = evaluate(agent, mode="fast", config=config.game, progress=_progress(args))
         print(f"score {result.score:.2f} mph (fast mode, 500 x 2000, {result.seconds:.1f} s)")
     return 0
 
@@ -165,7 +223,8 @@ def _deeptraffic_leaderboard(args) -> int:
 
     try:
         rows = leaderboard(args.submissions, args.out, mode=args.mode, runs=args.runs,
-                           frames=args.frames, workers=args.workers, scheduler=args.scheduler)
+                           frames=args.frames, workers=args.workers, scheduler=args.scheduler,
+                           progress=_progress(args))
     except (ValueError, NotADirectoryError, ImportError, ConnectionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -177,6 +236,12 @@ def _deeptraffic_leaderboard(args) -> int:
         if r["error"]:
             print(f"  not ranked: {r['file']}: {r['error']}", file=sys.stderr)
     return 0
+
+
+def _no_progress(parser) -> None:
+    parser.add_argument("--no-progress", action="store_true",
+                        help="no progress bar (there is none either when stderr is not a "
+                             "terminal)")
 
 
 def _add_deeptraffic(sub) -> None:
@@ -216,11 +281,11 @@ def _add_deeptraffic(sub) -> None:
     ev.add_argument("--runs", type=int, default=None, help="runs (default: the protocol's)")
     ev.add_argument("--frames", type=int, default=None,
                     help="frames per run (default: the protocol's)")
-    ev.add_argument("--mode", choices=["fast", "exact"], default="fast",
-                    help="fast: independent roads at once (default); exact: the original's "
-                         "chained runs, run for run")
+    ev.add_argument("--mode", choices=["exact", "fast"], default="exact",
+                    help="exact (default, as coursekit.deeptraffic.evaluate): the original's "
+                         "chained runs, run for run; fast: independent roads at once")
     ev.add_argument("--seed", type=int, default=0, help="fast mode's constructor draws")
-    ev.add_argument("--progress", action="store_true", help="show a progress bar")
+    _no_progress(ev)
     game_options(ev)
     ev.set_defaults(func=_deeptraffic_evaluate)
 
@@ -236,6 +301,7 @@ def _add_deeptraffic(sub) -> None:
     tr.add_argument("--modern", action="store_true",
                     help="use the config's modern options (Adam, target network, ...)")
     tr.add_argument("--evaluate", action="store_true", help="evaluate the net afterwards")
+    _no_progress(tr)
     tr.set_defaults(func=_deeptraffic_train)
 
     lb = dsub.add_parser("leaderboard", help="rank a folder of submitted nets (NAME.pt)")
@@ -247,6 +313,7 @@ def _add_deeptraffic(sub) -> None:
     lb.add_argument("--frames", type=int, default=2000, help="frames per run (default 2000)")
     lb.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
     lb.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
+    _no_progress(lb)
     lb.set_defaults(func=_deeptraffic_leaderboard)
 
 
@@ -254,7 +321,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="coursekit", description="Reinforcement learning course kit: demos, labs, grading, DeepTraffic."
     )
+    parser.add_argument("--version", action="version", version=f"coursekit {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    init = sub.add_parser("init", help="make a course folder: the student labs, the lectures "
+                                       "and the 'coursekit' Jupyter kernel")
+    init.add_argument("folder", help="course folder (created if missing; notebooks already "
+                                     "there are kept)")
+    init.add_argument("--no-kernel", action="store_true",
+                      help="copy the notebooks only, do not register the kernel")
+    init.set_defaults(func=_init)
 
     demo = sub.add_parser("demo", help="render a lecture figure to a file")
     demo.add_argument("name", choices=["step-rewards", "regimes"], help="which figure")
@@ -269,7 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     assign.set_defaults(func=_assign)
 
     grade = sub.add_parser("grade", help="grade a folder of submitted notebooks")
-    grade.add_argument("lab", help="solution notebook (solutions/lab1_mdp.ipynb) or lab name")
+    grade.add_argument("lab", help="solution notebook (solutions/lab1_mdp.ipynb) or lab name "
+                                   "(lab1_mdp, looked up in --solutions)")
+    grade.add_argument("--solutions", default="solutions",
+                       help="the instructor's notebooks folder (default solutions)")
     grade.add_argument("submissions", help="folder of submitted .ipynb files")
     grade.add_argument("--out", required=True, help="folder for grades.csv, results.json, feedback/")
     grade.add_argument("--workers", type=int, default=2, help="submissions graded in parallel")
@@ -283,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     grade.add_argument("--no-sandbox", action="store_true",
                        help="run without bubblewrap even where it is available")
     grade.add_argument("--scheduler", default=None, help=_SCHEDULER_HELP)
+    _no_progress(grade)
     grade.set_defaults(func=_grade)
 
     _add_deeptraffic(sub)

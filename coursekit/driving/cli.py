@@ -13,11 +13,13 @@ __all__ = ["add_parser"]
 
 
 def _watch(args) -> int:
+    from coursekit.cli import check_output_path
     from coursekit.driving.camera import Camera
     from coursekit.driving.render import save_gif
     from coursekit.driving.tracks import get_track
 
     try:
+        check_output_path(args.out, ("gif",), "a .gif file")
         track = get_track(args.track)
         camera = Camera(height=args.height, width=args.width)
         path = save_gif(args.out, driver=args.driver, track=track, steps=args.steps,

@@ -28,19 +28,22 @@ def load_lab(path: str):
     return source, lab
 
 
-def resolve_lab(lab: str) -> Path:
-    """A lab given as a path to its solution notebook, or as a name found in ``solutions/``."""
-    path = Path(lab)
+def resolve_lab(lab: str, solutions="solutions") -> Path:
+    """A lab given as a path to its solution notebook, or as a name found in ``solutions``."""
+    path, folder = Path(lab), Path(solutions)
     if path.suffix == ".ipynb" and path.exists():
         return path.resolve()
-    for candidate in (Path("solutions") / f"{lab}.ipynb", Path("solutions") / lab):
+    if len(path.parts) > 1:
+        raise FileNotFoundError(f"no such solution notebook: {lab}")
+    for candidate in (folder / f"{lab}.ipynb", folder / lab):
         if candidate.exists():
             return candidate.resolve()
-    matches = sorted(Path("solutions").glob(f"{lab}*.ipynb"))
+    matches = sorted(folder.glob(f"{lab}*.ipynb"))
     if len(matches) == 1:
         return matches[0].resolve()
-    raise FileNotFoundError(f"no solution notebook for lab {lab!r}: give the path to "
-                            "solutions/labN_*.ipynb or a lab name such as lab1_mdp")
+    raise FileNotFoundError(f"no solution notebook for lab {lab!r} in {folder}/: give the path "
+                            "to a solution notebook, or a lab name such as lab1_mdp and the "
+                            "instructor's notebooks folder with --solutions DIR")
 
 
 def assemble(source, student_nb) -> tuple[list[dict], list[str], dict[str, str], list[str]]:
