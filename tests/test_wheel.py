@@ -12,7 +12,6 @@ import os
 import shutil
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from email.parser import Parser
 from pathlib import Path
@@ -75,7 +74,9 @@ def test_installed_elsewhere_init_makes_a_course_that_runs(wheel, tmp_path):
     python = venv / "bin" / "python"
     site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"])
                 .stdout.strip())
-    (site / "test_environment.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    borrowed = [p for p in sys.path if p.endswith("site-packages") and Path(p) != site]
+    assert str(ROOT) not in borrowed
+    (site / "test_environment.pth").write_text("\n".join(borrowed) + "\n")
     _run([python, "-m", "pip", "install", "--quiet", "--no-index", "--no-deps",
           "--ignore-installed", wheel])
     # every requirement of the wheel is met (by the borrowed site-packages)
