@@ -30,18 +30,18 @@ __all__ = ["ENV_IDS", "check_autoreset_mode", "final_obs_info", "register_envs"]
 
 # id -> registration; the entry points are strings, so registering imports no simulator.
 _ENVS = {
-    "coursekit/GridWorld-v0": dict(
-        entry_point="coursekit.gridworld:GridWorldEnv", max_episode_steps=100),
-    "coursekit/DeepTraffic-v0": dict(
-        entry_point="coursekit.deeptraffic.env:DeepTrafficEnv",
-        vector_entry_point="coursekit.deeptraffic.env:DeepTrafficVectorEnv"),
-    "coursekit/Driving-v0": dict(
-        entry_point="coursekit.driving.env:DrivingEnv",
-        vector_entry_point="coursekit.driving.env:VectorDrivingEnv"),
-    "coursekit/DrivingImage-v0": dict(
-        entry_point="coursekit.driving.env:DrivingEnv",
-        vector_entry_point="coursekit.driving.env:VectorDrivingEnv",
-        kwargs={"observation": "image", "height": 64, "width": 128}),
+    "coursekit/GridWorld-v0": {
+        "entry_point": "coursekit.gridworld:GridWorldEnv", "max_episode_steps": 100},
+    "coursekit/DeepTraffic-v0": {
+        "entry_point": "coursekit.deeptraffic.env:DeepTrafficEnv",
+        "vector_entry_point": "coursekit.deeptraffic.env:DeepTrafficVectorEnv"},
+    "coursekit/Driving-v0": {
+        "entry_point": "coursekit.driving.env:DrivingEnv",
+        "vector_entry_point": "coursekit.driving.env:VectorDrivingEnv"},
+    "coursekit/DrivingImage-v0": {
+        "entry_point": "coursekit.driving.env:DrivingEnv",
+        "vector_entry_point": "coursekit.driving.env:VectorDrivingEnv",
+        "kwargs": {"observation": "image", "height": 64, "width": 128}},
 }
 ENV_IDS = tuple(_ENVS)
 

@@ -19,8 +19,8 @@ from coursekit.envs import ENV_IDS
 
 
 def _run(*args, **kwargs):
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=120,
-                          **kwargs)
+    return subprocess.run([sys.executable, *args], check=False, capture_output=True, text=True,
+                          timeout=120, **kwargs)
 
 
 def test_every_env_is_made_by_id_after_a_bare_import_coursekit(tmp_path):

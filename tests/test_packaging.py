@@ -1,8 +1,9 @@
 """The two install routes (pip via pyproject.toml, conda via environment.yml) must not drift."""
 
 import re
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -96,7 +97,7 @@ def test_conda_env_installs_the_package_itself():
 def test_ci_runs_the_readme_test_command():
     readme = (ROOT / "README.md").read_text()
     ci = (ROOT / ".ci" / "run").read_text()
-    commands = re.findall(r"```(?:sh|bash)?\n(.*?)```", readme, flags=re.S)
+    commands = re.findall(r"```(?:sh|bash)?\n(.*?)```", readme, flags=re.DOTALL)
     test_command = commands[1].strip()
     assert test_command in ci, f"README's test command {test_command!r} is not what .ci/run runs"
 

@@ -26,8 +26,8 @@ SKIP = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "_
 
 
 def _run(cmd, **kwargs):
-    done = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, timeout=600,
-                          **kwargs)
+    done = subprocess.run([str(c) for c in cmd], check=False, capture_output=True, text=True,
+                          timeout=600, **kwargs)
     assert done.returncode == 0, f"{cmd}: {done.stdout[-2000:]}\n{done.stderr[-3000:]}"
     return done
 
