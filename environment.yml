@@ -9,24 +9,24 @@ channels:
   - nodefaults
 dependencies:
   - python>=3.10
-  - numpy>=1.26.4
-  - scipy
-  - matplotlib
+  - numpy>=1.23.5
+  - scipy>=1.9.2
+  - matplotlib>=3.6
   - pytorch-cpu==2.13.0
-  - nbformat
-  - nbclient
-  - ipykernel
+  - nbformat>=5.7
+  - nbclient>=0.7
+  - ipykernel>=6.25
   - gymnasium>=1.2
-  - tqdm
-  - scikit-learn
+  - tqdm>=4.40
+  - scikit-learn>=1.0
   # coursekit[cluster]
   - distributed
   # coursekit[course]
-  - jupyterlab
-  - ipywidgets
-  - nbval
+  - jupyterlab>=4.0
+  - ipywidgets>=8.0
+  - nbval>=0.11
   # coursekit[sb3]
-  - stable-baselines3
+  - stable-baselines3>=2.7
   # coursekit[dev]
   - pytest
   - pytest-xdist

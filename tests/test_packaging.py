@@ -64,7 +64,8 @@ def test_environment_yml_is_conda_forge_only_with_torch_at_the_pip_pin():
 
 
 def test_every_dependency_has_a_lower_bound():
-    for requirement in PROJECT["dependencies"] + PROJECT["optional-dependencies"]["sb3"]:
+    extras = PROJECT["optional-dependencies"]
+    for requirement in PROJECT["dependencies"] + extras["course"] + extras["sb3"]:
         assert ">=" in requirement, f"{requirement}: no lower bound"
 
 

@@ -1,5 +1,5 @@
 """Stable-Baselines3, unmodified, on the coursekit envs: PPO's CnnPolicy on the camera image,
-DQN on DeepTraffic, PPO on 16 roads and 8 cars through ``coursekit.sb3.SB3VecEnv``.
+DQN on DeepTraffic, PPO on 64 roads and 4 cars through ``coursekit.sb3.SB3VecEnv``.
 
 A few hundred steps each: these tests show that SB3 takes the envs as they are (spaces,
 resets, autoresets, the info layout), not that it learns (issue 14 measured that on the state
