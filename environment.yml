@@ -11,7 +11,7 @@ dependencies:
   - python>=3.10
   - numpy>=1.23.5
   - scipy>=1.9.2
-  - matplotlib>=3.6
+  - matplotlib>=3.7
   - pytorch-cpu==2.13.0
   - nbformat>=5.7
   - nbclient>=0.7
@@ -28,9 +28,9 @@ dependencies:
   # coursekit[sb3]
   - stable-baselines3>=2.7
   # coursekit[dev]
-  - pytest
-  - pytest-xdist
-  - ruff
+  - pytest>=8.0
+  - pytest-xdist>=3.5
+  - ruff>=0.4
   - pip
   - pip:
       - -e .

@@ -65,7 +65,8 @@ def test_environment_yml_is_conda_forge_only_with_torch_at_the_pip_pin():
 
 def test_every_dependency_has_a_lower_bound():
     extras = PROJECT["optional-dependencies"]
-    for requirement in PROJECT["dependencies"] + extras["course"] + extras["sb3"]:
+    for requirement in PROJECT["dependencies"] + [r for extra in extras.values() for r in extra
+                                                  if not r.startswith("coursekit[")]:
         assert ">=" in requirement, f"{requirement}: no lower bound"
 
 
