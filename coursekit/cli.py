@@ -36,7 +36,7 @@ def _init(args) -> int:
 
     try:
         done = init_course(args.folder, kernel=not args.no_kernel)
-    except (FileNotFoundError, NotADirectoryError, OSError) as exc:
+    except OSError as exc:  # a missing package folder, a file in the way, no permission
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"copied {len(done['copied'])} notebooks into {args.folder}/labs and "
