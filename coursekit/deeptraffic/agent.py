@@ -36,11 +36,16 @@ import torch
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
 from coursekit.threads import torch_threads
 
-__all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "agent_from_data", "load_agent"]
+__all__ = ["FORMAT", "MAX_FILE_BYTES", "MAX_NET_INPUTS", "MAX_NET_WEIGHTS", "Agent",
+           "NetFileError", "agent_from_data", "check_net_size", "load_agent"]
 
 FORMAT = "coursekit-deeptraffic-net"
 VERSION = 1
 MAX_FILE_BYTES = 64 * 2**20  # a DeepTraffic net is kilobytes; refuse absurd files early
+#: Caps on a net read from a file or an answer, checked from its config before anything is
+#: built: an honest net of 1024-512 hidden units has 1.6 million weights and a few hundred inputs.
+MAX_NET_WEIGHTS = 5_000_000
+MAX_NET_INPUTS = 16_384
 # Settings that change what the network computes; the others only change how it was trained.
 NET_SETTINGS = ("lanes_side", "patches_ahead", "patches_behind", "temporal_window", "layer_defs")
 
@@ -184,6 +189,32 @@ def _net_setting(config: TrainingConfig, name: str):
     return value
 
 
+def check_net_size(config: TrainingConfig) -> int:
+    """The number of weights of ``config``'s network, computed from its layer definitions;
+    raises NetFileError if the net is larger than this package accepts (before anything is
+    allocated)."""
+    width = config.network_size
+    if width > MAX_NET_INPUTS:
+        raise NetFileError(f"its net input has {width} values (temporal_window "
+                           f"{config.temporal_window}); at most {MAX_NET_INPUTS} are accepted")
+    weights = 0
+    for d in config.layer_defs:
+        n = d.get("num_neurons") if isinstance(d, dict) else None
+        if not isinstance(d, dict) or d.get("type") == "input":
+            continue
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise NetFileError(f"a layer has num_neurons {n!r}; expected a positive integer")
+        weights += width * n + n
+        width = n
+        if weights > MAX_NET_WEIGHTS:
+            break
+    if weights > MAX_NET_WEIGHTS:
+        raise NetFileError(f"its layers hold more than {MAX_NET_WEIGHTS:,} weights; a "
+                           "DeepTraffic net here has at most that many (1024-512 hidden units "
+                           "hold 1.6 million)")
+    return weights
+
+
 def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
     """An Agent from plain data ``{"config": dict, "state_dict": {name: tensor or array}}``
     (what ``Agent.to_data`` and the net file hold), checked against the config's layers."""
@@ -199,6 +230,7 @@ def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
                  for k in NET_SETTINGS if _net_setting(saved, k) != _net_setting(config, k)]
         if diffs:
             raise NetFileError("it does not match the config: " + "; ".join(diffs))
+    check_net_size(saved)
     net = build_network(saved)
     state = data.get("state_dict")
     if isinstance(state, dict):

@@ -86,12 +86,16 @@ def leaderboard(folder, out, *, mode: str = "exact", runs: int = 500, frames: in
         from coursekit.cluster import parse_scheduler
 
         parse_scheduler(scheduler)  # a bad address is an error before any work
-    files = sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+    files = sorted(p for p in folder.iterdir() if (p.is_file() or p.is_symlink()) and
+                   not p.name.startswith("."))
     rows, groups = {}, {}
     for path in files:
         row = {"submission": path.stem, "file": path.name, "score": None, "mean": None,
                "std": None, "passed": False, "error": ""}
         rows[str(path)] = row
+        if path.is_symlink():  # a link could rank a copy of another net twice
+            row["error"] = "a symlink, not evaluated: submit the net file itself"
+            continue
         if path.suffix != ".pt":
             row["error"] = "not a net file (expected NAME.pt saved with Agent.save)"
             continue

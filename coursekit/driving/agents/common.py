@@ -29,6 +29,7 @@ Conventions
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -44,6 +45,8 @@ __all__ = ["HEADS", "Observer", "Policy", "ReplayBuffer", "evaluate_policy", "lo
            "plot_record", "policy_from_data", "torch_threads"]
 
 HEADS = ("linear", "tanh", "gaussian", "q")
+MAX_POLICY_WEIGHTS = 5_000_000  # PilotNet here has 80 thousand; refuse absurd nets unbuilt
+MAX_POLICY_FILE_BYTES = 64 * 2**20
 LOG_STD_RANGE = (-3.0, 0.5)  # the Gaussian head's log standard deviation is clamped to this
 
 
@@ -149,9 +152,29 @@ class Policy:
                                for k, v in self.net.state_dict().items()}}
 
     def save(self, path) -> Path:
+        """Write the policy as data (configs, weights, record) to ``path``, atomically."""
         path = Path(path)
-        torch.save({**self.to_data(), "record": self.record}, path)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        torch.save({**self.to_data(), "record": self.record}, tmp)
+        os.replace(tmp, path)
         return path
+
+
+def _network_size(config) -> int:
+    """The number of weights of a network config, computed before anything is built."""
+    if isinstance(config, dict) and config.get("kind") == "mlp":
+        hidden = config.get("hidden", [64, 64])
+        sizes = [config.get("inputs"), *(hidden if isinstance(hidden, list) else [hidden]),
+                 config.get("outputs", 1)]
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in sizes):
+            raise ValueError(f"an mlp's inputs, hidden and outputs are positive integers, got "
+                             f"{sizes}")
+        return sum(a * b + b for a, b in zip(sizes, sizes[1:]))
+    try:
+        with torch.device("meta"):  # shapes only: no memory is allocated
+            return sum(p.numel() for p in build_network(config).parameters())
+    except TypeError as exc:
+        raise ValueError(f"not a valid driving policy: {exc}") from None
 
 
 def policy_from_data(data: dict) -> Policy:
@@ -161,6 +184,10 @@ def policy_from_data(data: dict) -> Policy:
                                           "state_dict"} <= set(data):
         raise ValueError("a driving policy is a dict with network, head, observation and "
                          "state_dict")
+    size = _network_size(data["network"])
+    if size > MAX_POLICY_WEIGHTS:
+        raise ValueError(f"the network holds {size:,} weights; a driving policy here has at "
+                         f"most {MAX_POLICY_WEIGHTS:,}")
     try:
         net = build_network(data["network"])
         Observer(data["observation"])  # a valid observation spec
@@ -180,8 +207,23 @@ def policy_from_data(data: dict) -> Policy:
 
 
 def load_policy(path) -> Policy:
-    """A policy saved with ``policy.save(path)``."""
-    return policy_from_data(torch.load(Path(path), weights_only=False))
+    """A policy saved with ``policy.save(path)``: read as data only (``weights_only=True``:
+    a file that holds anything else is refused, never run), then checked like any data."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_file():
+        raise ValueError(f"{path}: not a regular file (a symlink?); expected a policy file")
+    if path.stat().st_size > MAX_POLICY_FILE_BYTES:
+        raise ValueError(f"{path}: {path.stat().st_size} bytes; a policy file is at most "
+                         f"{MAX_POLICY_FILE_BYTES} bytes")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - pickled code or a broken file: refused
+        raise ValueError(f"{path} is not a policy file saved with Policy.save (refused, never "
+                         f"run): {type(exc).__name__}: {str(exc)[:200]}") from None
+    if isinstance(data, dict) and isinstance(data.get("state_dict"), dict):
+        data["state_dict"] = {k: v.numpy() if isinstance(v, torch.Tensor) else v
+                              for k, v in data["state_dict"].items()}
+    return policy_from_data(data)
 
 
 # --- evaluation ------------------------------------------------------------------------------
