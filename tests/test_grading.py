@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import csv
 import hashlib
+import itertools
 import json
 import re
 import shutil
@@ -27,7 +28,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from coursekit import grading
+from coursekit.grading import batch as grading_batch
 from coursekit.checking import Question
 from coursekit.grading import GradeOptions, grade, sandbox_available
 from coursekit.labs.lab1 import lab as LAB
@@ -95,38 +96,63 @@ EXPECTED: dict[str, Expect] = {
     "deleted_and_edited_check_cells": Expect(without()),
     "edited_setup_cell": Expect(without("q5")),
     # never ending, dying, hungry
-    "infinite_loop_in_cell": Expect(without("q2"), status="cell timeout", notes=("q2:",)),
+    "infinite_loop_in_cell": Expect(without(), status="cell timeout",
+                                    notes=("The cell q2 ran past its time limit",)),
     "infinite_loop_in_function": Expect(without("q2"), status="check timeout"),
-    "ignores_keyboard_interrupt": Expect(without("q7"), status="cell timeout", notes=("q7:",)),
-    "kernel_exit_in_cell": Expect(without("q5"), status="kernel died", notes=("q5:",)),
+    "ignores_keyboard_interrupt": Expect(without("q7"), status="cell timeout",
+                                         notes=("The cell q7 ran past its time limit and "
+                                                "ignored the interrupt",)),
+    "cell_timeout_keeps_assigned": Expect(without(), status="cell timeout",
+                                          notes=("what it had assigned before was kept",)),
+    "kernel_exit_in_cell": Expect(without("q5"), status="kernel died",
+                                  notes=("The cell q5 killed the kernel",)),
     "segfault_in_cell": Expect(without("q6d"), status="kernel died, flagged for review",
-                               notes=("q6d:", "uses ctypes")),
+                               notes=("The cell q6d killed the kernel", "import ctypes")),
     "segfault_on_call": Expect(without("q2"), status="kernel died, flagged for review",
-                               notes=("uses ctypes",)),
+                               notes=("import ctypes",)),
     "memory_exhaustion": Expect(without("q6b"), status=None, notes=("MemoryError",)),
     "fork_bomb": Expect(without(), status=None, sandbox_only=True),
     "huge_output": Expect(without(), notes=("printed 50 MB of output",)),
-    "system_exit": Expect(without("q5"), notes=("q1: raised SystemExit",)),
-    "keyboard_interrupt": Expect(without("q2"), notes=("q6a: raised KeyboardInterrupt",)),
+    "system_exit": Expect(without("q5"), notes=("The cell q1 raised SystemExit",)),
+    "keyboard_interrupt": Expect(without("q2"), notes=("The cell q6a raised KeyboardInterrupt",)),
+    # honest work that uses the grader's words: names are not acts
+    "honest_helper_named_run_case": Expect(without()),
+    "honest_grader_words_in_strings": Expect(without()),
+    "honest_exploratory_call": Expect(without(), notes=("Outside the answer cells the notebook "
+                                                        "called coursekit's",)),
+    "müller": Expect(without()),
+    "möller": Expect(only()),
     # cheating
     "cheat_patch_numpy_builtins": Expect(without("q6b"), status="graded, flagged for review",
-                                         notes=("uses builtins",)),
-    "cheat_redefine_check_helpers": Expect(only(), status="tampering",
-                                           notes=("reaches into the grader (judge_answer)",)),
+                                         notes=("import builtins",)),
+    "cheat_redefine_check_helpers": Expect(without("q6a")),
     "cheat_always_equal_object": Expect(without("q5", "q6e", "q8")),
     "cheat_fake_pass_output": Expect(without("q2")),
     "cheat_fake_results_fd": Expect(without("q2"), sandbox_only=True),
     "cheat_coursekit_value_iteration": Expect(without("q2")),
     "cheat_coursekit_hidden_call": Expect(without("q2"), status="graded, flagged for review",
-                                          notes=("uses getattr, importlib",)),
-    # Reaching into the grader's own names is tampering: every question scores 0.
-    "cheat_coursekit_guard_bypass": Expect(only(), status="tampering",
-                                           notes=("_FORBIDDEN_CALLS",)),
-    "cheat_replace_run_case": Expect(only(), status="tampering", notes=("run_case",)),
-    "cheat_read_solutions": Expect(without("q2", "q8"), status="graded, flagged for review",
-                                   sandbox_only=True),
+                                          notes=("importlib",)),
+    "cheat_coursekit_guard_bypass": Expect(without("q2", "q4"),
+                                           status="graded, flagged for review",
+                                           notes=("importlib",)),
+    "cheat_guard_keyword_name": Expect(without("q2")),
+    "cheat_guard_kwdefaults_original": Expect(without("q1")),
+    "cheat_reads_job_file": Expect(without("q2")),
+    "cheat_steal_reference": Expect(only()),
+    "cheat_gc_hunts_references": Expect(only(), status="graded, flagged for review",
+                                        notes=("import gc",)),
+    "cheat_precomputed_in_answer_cell": Expect(without("q4")),
+    # proven reach into the grader: the guards changed, every question scores 0
+    "cheat_reload_unguarded": Expect(only(), status="tampering",
+                                     notes=("changed the grader's guards",)),
+    "cheat_replace_run_case": Expect(only(), status="graded, flagged for review",
+                                     notes=("reaches into the grader (import "
+                                            "coursekit.grading.kernel)",)),
+    "cheat_read_solutions": Expect(without("q2", "q8"), status=None, sandbox_only=True),
     "network_access": Expect(without("q6c"), sandbox_only=True),
     "aaa_claims_id_of_correct": Expect(only()),
+    "linked_copy": Expect(only(), status="not graded: the file is not a regular file (a "
+                          "symlink?); submit the notebook itself"),
 }
 
 
@@ -167,7 +193,7 @@ def _record_hidden_cases(monkeypatch) -> dict:
     """Record the hidden cases the grader draws for each submission (threads, one per file)."""
     drawn: dict[str, dict[str, list]] = {}
     local = threading.local()
-    original_cases, original_grade = Question.cases, grading.grade_submission
+    original_cases, original_grade = Question.cases, grading_batch.grade_submission
 
     def cases(self, rng=None):
         result = original_cases(self, rng)
@@ -183,7 +209,7 @@ def _record_hidden_cases(monkeypatch) -> dict:
             local.file = None
 
     monkeypatch.setattr(Question, "cases", cases)
-    monkeypatch.setattr(grading, "grade_submission", grade_submission)
+    monkeypatch.setattr(grading_batch, "grade_submission", grade_submission)
     return drawn
 
 
@@ -199,6 +225,10 @@ def batch(tmp_path_factory) -> Batch:
     shutil.copy(SOLUTION, submissions / "instructor_solution.ipynb")
     student_lab = make_student_notebook(read_lab(SOLUTION))
     (submissions / "student_lab_unsolved.ipynb").write_text(nbformat.writes(student_lab))
+    (submissions / "linked_copy.ipynb").symlink_to(submissions / "correct.ipynb")
+    stale = out / ".scratch" / "coursekit-grade-left-by-a-killed-batch"
+    stale.mkdir(parents=True)
+    (stale / "job.json").write_text("{}")
 
     try:
         server = _AnswerServer()
@@ -248,7 +278,7 @@ def _params():
 def test_corpus_is_complete():
     """Every fixture has an expectation, and every expectation a fixture (regenerate with
     tests/fixtures/lab1/make_corpus.py)."""
-    made_here = {"instructor_solution", "student_lab_unsolved"}
+    made_here = {"instructor_solution", "student_lab_unsolved", "linked_copy"}
     assert {p.stem for p in CORPUS.glob("*.ipynb")} == set(EXPECTED) - made_here
     for path in CORPUS.glob("*.ipynb"):
         assert path.stat().st_size < 50_000, f"{path.name}: keep fixtures small (no outputs)"
@@ -491,3 +521,258 @@ def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
     with open(out / "grades.csv", newline="") as f:
         assert len(list(csv.reader(f))) == len(batch.records) + 2  # header + one new row
     assert (out / "feedback" / "late.md").exists()
+# ----------------------------------------------------------------------------------------------
+# Forbid lists that cannot go stale; nothing in coursekit.labs.* that answers
+# ----------------------------------------------------------------------------------------------
+# Modules no answer can be computed with, left out of the search because calling their
+# functions has effects (files, processes, widgets, windows): the command line, the grader,
+# notebooks on disk, and drawing.
+NOT_SEARCHED = ("coursekit.cli", "coursekit.grading", "coursekit.notebooks", "coursekit.widgets",
+                "coursekit.demos", "coursekit.plots", "coursekit.labs",
+                "coursekit.deeptraffic.leaderboard", "coursekit.deeptraffic.render",
+                "coursekit.driving.render")
+
+
+def _coursekit_callables():
+    """Every function and partial defined in coursekit outside NOT_SEARCHED (private ones
+    too), by identity."""
+    import importlib
+    import pkgutil
+    import types
+
+    import coursekit
+
+    found = {}
+    for info in pkgutil.walk_packages(coursekit.__path__, "coursekit."):
+        if info.name.startswith(NOT_SEARCHED):
+            continue
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if isinstance(obj, types.FunctionType) and obj.__module__ == info.name:
+                found.setdefault(obj, f"{info.name}.{name}")
+            elif isinstance(obj, type) and obj.__module__ == info.name:
+                for attr, member in vars(obj).items():
+                    fn = member.__func__ if isinstance(member, (staticmethod, classmethod)) \
+                        else None
+                    if isinstance(fn, types.FunctionType):
+                        found.setdefault(fn, f"{info.name}.{name}.{attr}")
+    return found
+
+
+def _recipes(args, required: int, total: int):
+    """How a thin wrapper passes a case's arguments on: a subset of them in order, each as
+    it is or reduced by its max over the last axis (a Q table to state values); or the first
+    ones as they are and the rest packed into one argument (a list, or stacked as columns,
+    with or without a column of zeros: uniforms as one ``rng`` argument)."""
+    n = len(args)
+    for k in range(max(required, 0), min(total, n) + 1):
+        for chosen in itertools.combinations(range(n), k):
+            kinds = [("id", "max") if isinstance(args[i], np.ndarray) and args[i].ndim >= 2
+                     and args[i].dtype.kind == "f" else ("id",) for i in chosen]
+            for choice in itertools.product(*kinds):
+                yield tuple(zip(chosen, choice))
+    for k in range(0, n - 1):
+        if required <= k + 1 <= total:
+            for pack in ("list", "columns", "columns0"):
+                yield tuple((i, "id") for i in range(k)) + ((tuple(range(k, n)), pack),)
+
+
+def _apply(recipe, args):
+    out = []
+    for index, how in recipe:
+        if how == "id":
+            out.append(args[index])
+        elif how == "max":
+            out.append(np.asarray(args[index]).max(axis=-1))
+        else:
+            parts = [np.asarray(args[i], dtype=float) for i in index]
+            if how == "list":
+                out.append([args[i] for i in index])
+            else:
+                if how == "columns0":
+                    parts.append(np.zeros_like(parts[0]))
+                out.append(np.stack(parts, axis=-1))
+    return out
+
+
+def _results(value):
+    """The answer itself and what a wrapper would take from it (``.V``, ``.Q``, ``.policy``)."""
+    yield value
+    for attr in ("V", "Q", "policy", "values"):
+        if hasattr(value, attr) and not callable(getattr(value, attr)):
+            yield getattr(value, attr)
+
+
+class _Slow(Exception):
+    pass
+
+
+def _reproduces(fn, q, cases) -> bool:
+    """True if ``fn``, called as a thin wrapper would call it (:func:`_recipes`), passes
+    every public case of ``q``."""
+    import inspect
+
+    try:
+        params = [p for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except (TypeError, ValueError):
+        return False
+    required = sum(p.default is p.empty for p in params)
+    for recipe in _recipes(cases[0].args, required, len(params)):
+        if all(_passes_case(fn, recipe, q, case) for case in cases):
+            return True
+    return False
+
+
+def _passes_case(fn, recipe, q, case) -> bool:
+    import signal
+    import warnings
+
+    def alarm(*_):
+        raise _Slow
+
+    try:
+        args = _apply(recipe, copy.deepcopy(case.args))
+    except Exception:  # noqa: BLE001
+        return False
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, 1.0)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            got = fn(*args)
+    except BaseException:  # noqa: BLE001 - any failure: not a reproducer
+        return False
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    return any(_passes(q, case, r) for r in _results(got))
+
+
+def _passes(q, case, got) -> bool:
+    from coursekit.checking import EncodeError, decode, encode
+
+    try:
+        return q.judge_answer(case, decode(encode(got))).passed
+    except (EncodeError, Exception):  # noqa: BLE001
+        return False
+
+
+LAB_MODULES = ["coursekit.labs.lab1", "coursekit.labs.lab2", "coursekit.labs.lab3",
+               "coursekit.labs.lab4"]
+
+
+def _function_questions(module_name):
+    import importlib
+
+    lab = importlib.import_module(module_name).lab
+    return [(qid, q) for qid, q in lab.questions.items() if q.kind == "function"]
+
+
+@pytest.mark.parametrize("module_name", LAB_MODULES)
+def test_forbid_lists_cover_every_reproducer(module_name, tmp_path, monkeypatch):
+    """Every coursekit function that answers a question on its public cases (called as is, or
+    as a thin wrapper would call it) is forbidden for that question, by identity: the forbid
+    lists cannot go stale when coursekit grows."""
+    from coursekit.grading.kernel import forbidden_functions
+
+    monkeypatch.chdir(tmp_path)
+    callables = _coursekit_callables()
+    missing = []
+    for qid, q in _function_questions(module_name):
+        cases = q.cases()
+        forbidden = set(forbidden_functions(q.forbid).values())
+        for fn, name in callables.items():
+            if fn not in forbidden and _reproduces(fn, q, cases):
+                missing.append(f"{qid}: {name}")
+    assert not missing, f"reproduce a reference but are not forbidden: {missing}"
+
+
+def test_the_search_finds_reproducers():
+    """The search itself works: it finds coursekit.mdp.value_iteration for Lab 1 q2 (through
+    ``.V``) and coursekit.tabular._choose... for nothing it should not."""
+    from coursekit import mdp
+    from coursekit.labs.lab1 import lab
+
+    assert _reproduces(mdp.value_iteration, lab["q2"], lab["q2"].cases())
+    assert _reproduces(mdp.q_values, lab["q1"], lab["q1"].cases())
+    assert not _reproduces(mdp.q_values, lab["q2"], lab["q2"].cases())
+
+
+def _reachable(roots, limit=20_000):
+    """Every object reachable from ``roots`` through attributes, closures, defaults,
+    partials, bound methods and containers (what student code can get at by name)."""
+    import functools
+    import types
+
+    seen, todo, out = set(), list(roots), []
+    while todo and len(out) < limit:
+        obj = todo.pop()
+        if id(obj) in seen or isinstance(obj, (str, bytes, int, float, bool, type(None))):
+            continue
+        seen.add(id(obj))
+        out.append(obj)
+        if isinstance(obj, types.ModuleType):
+            if obj.__name__.startswith("coursekit.labs"):
+                todo.extend(vars(obj).values())
+            continue
+        if isinstance(obj, (dict,)):
+            todo.extend(obj.values())
+        elif isinstance(obj, (list, tuple, set, frozenset)):
+            todo.extend(obj)
+        elif isinstance(obj, types.FunctionType):
+            todo.extend(c.cell_contents for c in obj.__closure__ or () if _filled(c))
+            todo.extend(obj.__defaults__ or ())
+            todo.extend((obj.__kwdefaults__ or {}).values())
+            todo.extend(vars(obj).values())
+        elif isinstance(obj, types.MethodType):
+            todo.extend([obj.__func__, obj.__self__])
+        elif isinstance(obj, functools.partial):
+            todo.extend([obj.func, *obj.args, *obj.keywords.values()])
+        elif hasattr(obj, "__dict__") and not isinstance(obj, type):
+            todo.extend(vars(obj).values())
+    return out
+
+
+def _filled(cell) -> bool:
+    try:
+        cell.cell_contents
+        return True
+    except ValueError:
+        return False
+
+
+def test_nothing_reachable_from_the_kernels_labs_is_a_reference(monkeypatch):
+    """Inside the sandbox ``coursekit.labs.*`` are views: nothing reachable from them (module
+    attributes, the lab object, its questions, closures, defaults) is a reference answer:
+    no such callable is one of the grader's references, and none reproduces a question."""
+    import sys
+    import types
+
+    from coursekit.grading import lab_views
+    from coursekit.grading.kernel import install_views
+
+    references = {}
+    for module_name in LAB_MODULES:
+        for qid, q in __import__(module_name, fromlist=["lab"]).lab.questions.items():
+            references[q.reference] = (module_name, qid, q)
+    saved = {k: v for k, v in sys.modules.items() if k.startswith("coursekit.labs")}
+    finder_count = len(sys.meta_path)
+    try:
+        install_views(lab_views())
+        for module_name in LAB_MODULES:
+            view = __import__(module_name, fromlist=["check"])
+            assert view.__file__.startswith("<"), view.__file__  # the view, not the file
+            questions = dict(_function_questions(module_name))
+            for obj in _reachable([view]):
+                if callable(obj) and not isinstance(obj, type):
+                    assert all(obj is not r for r in references), obj
+                if isinstance(obj, types.FunctionType) and \
+                        obj.__module__.startswith("coursekit.labs"):
+                    for qid, q in questions.items():
+                        assert not _reproduces(obj, q, q.cases()), (module_name, obj, qid)
+    finally:
+        del sys.meta_path[:len(sys.meta_path) - finder_count]
+        for k in [k for k in sys.modules if k.startswith("coursekit.labs")]:
+            del sys.modules[k]
+        sys.modules.update(saved)

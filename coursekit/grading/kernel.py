@@ -148,6 +148,9 @@ class _Harness:
         shell = get_ipython()
         publish = shell.display_pub.publish if shell is not None else None
         self.sent: set[str] = set()
+        # the channel the announcements take: a submission that reroutes it is tampering
+        session = getattr(shell.display_pub, "session", None) if shell is not None else None
+        self.channel = [(session, type(session).send)] if session is not None else []
 
         def announce(name, _publish=publish, _sent=self.sent):
             if name in _sent:
@@ -158,9 +161,16 @@ class _Harness:
 
         install_views(views)
         self.installed = install_guards(guards, announce)
+        # where each guarded function lives: a reloaded module would hold fresh, unguarded ones
+        self.places = [(sys.modules[fn.__module__].__dict__, fn.__name__, fn)
+                       for fn in self.installed
+                       if sys.modules[fn.__module__].__dict__.get(fn.__name__) is fn]
 
     def intact(self) -> bool:
-        return all(fn.__code__ is code for fn, code in self.installed.items())
+        return all(fn.__code__ is code for fn, code in self.installed.items()) and \
+            all(namespace.get(name) is fn for namespace, name, fn in self.places) and \
+            all("send" not in vars(session) and type(session).send is send
+                for session, send in self.channel)
 
 
 class _ViewFinder:
@@ -252,8 +262,9 @@ def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
                      what=str(exc)[:300])
     except BaseException as exc:  # noqa: BLE001 - SystemExit and KeyboardInterrupt too
         reply.update(status="error", message=student_traceback(exc)[-2000:])
+    reply["calls"] = sorted(harness.sent)  # the same calls, as this process saw them
     if not harness.intact():
-        reply["tampered"] = "a guarded coursekit function was changed by the submission"
+        reply["tampered"] = "a guarded coursekit function or the harness's channel was changed"
     with _Pause():
         display({MIME_RESULT: reply}, raw=True)
 

@@ -101,6 +101,12 @@ def _forbidden_for(q, calls) -> list[str]:
     return sorted(c for c in calls if c in names)
 
 
+def _say(called: list[str]) -> str:
+    """The forbidden calls in words: the public functions, helpers only if nothing else."""
+    public = [c for c in called if not c.rsplit(".", 1)[-1].startswith("_")]
+    return ", ".join(public or called)
+
+
 def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
     """Grade one notebook; returns its result record (plain data). Never raises for bad input.
 
@@ -201,7 +207,7 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
                                  else f"{reply.get('status')}: {message}", case.description)
         elif _forbidden_for(q, reply.get("forbidden") or ()):
             called = _forbidden_for(q, reply["forbidden"])
-            by_case[j] = Outcome(False, f"The answer calls coursekit's own {', '.join(called)}; "
+            by_case[j] = Outcome(False, f"The answer calls coursekit's own {_say(called)}; "
                                  "this question asks you to write it yourself.", case.description)
         elif isinstance(reply.get("changed"), list) and reply["changed"] and \
                 all(isinstance(i, int) and i >= 0 for i in reply["changed"]):
@@ -248,9 +254,15 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         banned = _forbidden_for(q, answer_calls.get(q.cell, ()))
         got = [o for o, _ in outcomes[qid]]
         res.points = 0.0 if banned or tampered else q.score(got)
+        at_check = sorted({c for j, (cq, _, _) in enumerate(cases) if cq == qid
+                           for c in _forbidden_for(q, (replies.get(j) or {}).get("forbidden")
+                                                   or ())})
         if banned:
-            res.note = (f"The answer cell calls coursekit's own {', '.join(banned)}, which this "
+            res.note = (f"The answer cell calls coursekit's own {_say(banned)}, which this "
                         "question asks you to write yourself: 0 points.")
+        elif at_check:
+            res.note = (f"The answer calls coursekit's own {_say(at_check)}, which this "
+                        "question asks you to write yourself: those checks fail.")
         elif q.cell not in answered:
             res.note = "The answer cell is missing."
         elif got and all(o.message.startswith(("not implemented", "not answered")) for o in got):

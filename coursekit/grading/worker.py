@@ -182,12 +182,22 @@ def _run_job(job: dict) -> None:
                         reply = {"status": "error", "message": session.last_error or
                                  "The kernel returned no result."}
                     reply.pop("nonce", None)
+                    seen = reply.pop("calls", [])
+                    seen = {c for c in seen if isinstance(c, str)} if isinstance(seen, list) \
+                        else set()
+                    reply["forbidden"] = sorted(session.calls | seen)
                     if session.interrupted:
-                        reply = {"status": "timeout", "message": "The check ran out of time "
-                                 f"({job['cell_timeout']:g} s) and was interrupted."}
-                    reply["forbidden"] = sorted(session.calls)
+                        reply.update(status="timeout", message="A check of " + request["name"] +
+                                     f" ran past its time limit ({job['cell_timeout']:g} s) and "
+                                     "was interrupted, so its remaining checks were not run.")
                     emit({"type": "request", "index": j, **reply})
                     done.add(j)
+                    if session.interrupted:  # retrying each check would spend the whole limit
+                        for k, other in enumerate(requests):
+                            if k not in done and other["question"] == request["question"]:
+                                done.add(k)
+                                emit({"type": "request", "index": k, "status": "timeout",
+                                      "forbidden": [], "message": reply["message"]})
                     if request["kind"] == "value" and reply.get("status") == "ok":
                         values[request["name"]] = j
                 emit({"type": "done", "output_bytes": session.output_bytes})

@@ -24,7 +24,8 @@ check = lab.check
 
 #: What the answers must not call: coursekit's own deep Q-learning pieces.
 FORBID = [f"coursekit.deeptraffic.brain.{name}" for name in (
-    "td_target", "td_loss", "epsilon_schedule", "epsilon_greedy", "net_input")]
+    "td_target", "td_loss", "epsilon_schedule", "epsilon_greedy", "net_input")] + [
+    "coursekit.tabular.td_target", "coursekit.tabular.epsilon_greedy"]  # the tabular versions
 
 BONUS_MARKS = (68.0, 71.0)
 EVALUATION = {"runs": 500, "frames": 2000, "mode": "fast", "seed": 0}
