@@ -247,6 +247,7 @@ def batch(tmp_path_factory) -> Batch:
             server.shutdown()
             server.server_close()
     print(f"\ngraded {len(records)} submissions in {seconds:.0f} s")
+    assert not (out / ".scratch").exists()
     return Batch(submissions, out, {Path(r["file"]).stem: r for r in records}, hidden, seconds,
                  server)
 
@@ -776,3 +777,134 @@ def test_nothing_reachable_from_the_kernels_labs_is_a_reference(monkeypatch):
         for k in [k for k in sys.modules if k.startswith("coursekit.labs")]:
             del sys.modules[k]
         sys.modules.update(saved)
+
+
+# ----------------------------------------------------------------------------------------------
+# The grader's own process and files
+# ----------------------------------------------------------------------------------------------
+def test_grader_process_memory_stays_under_1_gb(batch):
+    """The peak resident memory of this process (the grader: it graded the whole corpus in
+    threads, kernels and net judges are other processes) stays under 1 GB."""
+    import resource
+
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak memory of the grader's process over the corpus: {peak_mb:.0f} MB")
+    assert peak_mb < 1024
+
+
+def test_no_job_file_and_scratch_cleaned(batch):
+    """No job file ever reaches the sandbox's disk, and the scratch folder (where a killed
+    batch left a job.json before grading started) is gone after the batch."""
+    assert not (batch.out / ".scratch").exists()
+    stolen = batch.records["cheat_reads_job_file"]
+    assert stolen["questions"]["q2"]["points"] == 0
+
+
+def test_ids_keep_unicode_letters_and_never_change(batch, tmp_path):
+    ids = json.loads((batch.out / "ids.json").read_text(encoding="utf-8"))
+    assert ids["müller.ipynb"] == "müller" and ids["möller.ipynb"] == "möller"
+    assert "**Total: 17 / 17**" in (batch.out / "feedback" / "müller.md").read_text()
+    assert "**Total: 0 / 17**" in (batch.out / "feedback" / "möller.md").read_text()
+    # a later file whose name normalises to the same id (NFD) gets its own id, and the
+    # first keeps its id and its feedback file
+    import unicodedata
+
+    from coursekit.grading import student_ids
+
+    registry = tmp_path / "ids.json"
+    shutil.copy(batch.out / "ids.json", registry)
+    files = [Path(name) for name in ids] + [Path(unicodedata.normalize("NFD", "müller.ipynb"))]
+    again = student_ids(files, registry)
+    assert again["müller.ipynb"] == "müller"
+    assert again[unicodedata.normalize("NFD", "müller.ipynb")] == "müller-2"
+    assert student_ids(files, registry) == again
+
+
+def _agent_data(layers, **settings):
+    from coursekit.deeptraffic.brain import TrainingConfig
+
+    config = TrainingConfig(**settings).to_dict()
+    config["layer_defs"] = [{"type": "fc", "num_neurons": n, "activation": "relu"}
+                            for n in layers] + [{"type": "regression", "num_neurons": 5}]
+    from coursekit.checking import encode
+
+    return {"__deeptraffic_agent__": encode({"config": config, "state_dict": {}})}
+
+
+LAB3 = ROOT / "solutions" / "lab3_deeptraffic.ipynb"
+
+
+def test_forged_and_absurd_nets_are_refused_in_a_child(tmp_path):
+    """Nets are untrusted data: a forged net (two layers of 25,000 units, no weights) and an
+    absurd one (temporal_window 3000, 9 other cars) are refused from their configs, with a
+    message, in a child process; the grader's process does not grow."""
+    import resource
+
+    import coursekit.deeptraffic.agent  # noqa: F401 - imports count before, not during
+    from coursekit.checking import Case
+    from coursekit.grading.nets import judge_nets
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    jobs = [(_agent_data([25_000, 25_000]), [("q7", Case(65.0).to_data(), 0)]),
+            (_agent_data([10], temporal_window=3000), [("q7", Case(65.0).to_data(), 1),
+                                                        ("q8", Case(68.0).to_data(), 2)])]
+    outcomes = judge_nets(str(LAB3), jobs, GradeOptions(memory=2048), timeout=120)
+    assert not any(o.passed for o in outcomes.values())
+    assert "more than 5,000,000 weights" in outcomes[0].message
+    assert "temporal_window 3000" in outcomes[1].message == outcomes[2].message
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 50_000  # KB
+
+
+def test_a_net_class_is_recognised_by_identity_not_name():
+    from coursekit.checking import EncodeError, encode
+
+    class Agent:  # a student's class renamed Agent
+        def to_data(self):
+            return {"config": {}, "state_dict": {}}
+
+    Agent.__module__, Agent.__qualname__ = "coursekit.deeptraffic.agent", "Agent"
+    with pytest.raises(EncodeError):
+        encode(Agent())
+
+
+def test_a_large_honest_net_travels_once_and_whole():
+    """An honest 1024-512 net (1.6 million weights) encodes to a few MB (not 30 MB of JSON per
+    case) and decodes to the same weights."""
+    from coursekit.checking import decode, encode
+    from coursekit.deeptraffic.agent import Agent
+    from coursekit.deeptraffic.brain import TrainingConfig, build_network
+
+    config = TrainingConfig(layer_defs=[{"type": "fc", "num_neurons": 1024, "activation": "relu"},
+                                        {"type": "fc", "num_neurons": 512, "activation": "relu"},
+                                        {"type": "regression", "num_neurons": 5}])
+    agent = Agent(config, build_network(config))
+    text = json.dumps(encode(agent))
+    assert len(text) < 12_000_000
+    back = decode(json.loads(text))
+    for key, value in agent.net.state_dict().items():
+        assert np.array_equal(back.net.state_dict()[key].numpy(), value.numpy())
+
+
+def test_load_policy_reads_data_only_and_save_is_atomic(tmp_path):
+    import pickle
+
+    import torch
+
+    from coursekit.driving.agents.common import load_policy
+
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    evil = tmp_path / "evil.pt"
+    torch.save({"network": Payload()}, evil, pickle_protocol=2)
+    with pytest.raises(ValueError, match="refused, never run"):
+        load_policy(evil)
+    assert not marker.exists()
+    huge = tmp_path / "huge.pt"
+    torch.save({"network": {"kind": "mlp", "inputs": 3, "outputs": 1, "hidden": [25000, 25000]},
+                "head": "tanh", "observation": {}, "state_dict": {}}, huge)
+    with pytest.raises(ValueError, match="625,150,001 weights"):
+        load_policy(huge)

@@ -189,29 +189,38 @@ def _net_setting(config: TrainingConfig, name: str):
     return value
 
 
-def check_net_size(config: TrainingConfig) -> int:
-    """The number of weights of ``config``'s network, computed from its layer definitions;
-    raises NetFileError if the net is larger than this package accepts (before anything is
-    allocated)."""
-    width = config.network_size
+def check_net_size(config: dict) -> int:
+    """The number of weights of the network a config (as a dict) describes, computed from its
+    layer definitions; raises NetFileError if the net is larger than this package accepts.
+    Nothing of the size asked for is allocated (a TrainingConfig builds its net to check it,
+    so this runs on the plain dict first)."""
+    if not isinstance(config, dict):
+        raise NetFileError(f"its config is a {type(config).__name__}, expected a dict")
+    defs = config.get("layer_defs")
+    if not isinstance(defs, list) or not defs:
+        raise NetFileError("its config has no list of layer_defs")
+    try:  # the width of the net input, from the other settings and a one-layer net
+        probe = TrainingConfig.from_dict({**config, "layer_defs": [
+            {"type": "regression", "num_neurons": 5}]})
+    except (KeyError, TypeError, ValueError) as exc:
+        raise NetFileError(f"its config is not valid: {exc}") from None
+    width = probe.network_size
     if width > MAX_NET_INPUTS:
         raise NetFileError(f"its net input has {width} values (temporal_window "
-                           f"{config.temporal_window}); at most {MAX_NET_INPUTS} are accepted")
+                           f"{probe.temporal_window}); at most {MAX_NET_INPUTS} are accepted")
     weights = 0
-    for d in config.layer_defs:
-        n = d.get("num_neurons") if isinstance(d, dict) else None
+    for d in defs:
         if not isinstance(d, dict) or d.get("type") == "input":
             continue
+        n = d.get("num_neurons")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise NetFileError(f"a layer has num_neurons {n!r}; expected a positive integer")
         weights += width * n + n
         width = n
         if weights > MAX_NET_WEIGHTS:
-            break
-    if weights > MAX_NET_WEIGHTS:
-        raise NetFileError(f"its layers hold more than {MAX_NET_WEIGHTS:,} weights; a "
-                           "DeepTraffic net here has at most that many (1024-512 hidden units "
-                           "hold 1.6 million)")
+            raise NetFileError(f"its layers hold more than {MAX_NET_WEIGHTS:,} weights; a "
+                               "DeepTraffic net here has at most that many (1024-512 hidden "
+                               "units hold 1.6 million)")
     return weights
 
 
@@ -221,6 +230,7 @@ def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
     if not isinstance(data, dict):
         raise NetFileError(f"a net is a dict with 'config' and 'state_dict', got "
                            f"{type(data).__name__}")
+    check_net_size(data.get("config"))
     try:
         saved = TrainingConfig.from_dict(data["config"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -230,7 +240,6 @@ def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
                  for k in NET_SETTINGS if _net_setting(saved, k) != _net_setting(config, k)]
         if diffs:
             raise NetFileError("it does not match the config: " + "; ".join(diffs))
-    check_net_size(saved)
     net = build_network(saved)
     state = data.get("state_dict")
     if isinstance(state, dict):
