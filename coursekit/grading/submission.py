@@ -266,7 +266,7 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
         elif q.cell not in answered:
             res.note = "The answer cell is missing."
         elif got and all(o.message.startswith(("not implemented", "not answered")) for o in got):
-            res.note = "Not implemented yet."
+            res.note = "not implemented yet"
         for outcome, hidden in outcomes[qid]:
             if hidden:
                 res.hidden_total += 1
