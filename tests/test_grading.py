@@ -599,6 +599,9 @@ def _apply(recipe, args):
 def _results(value):
     """The answer itself and what a wrapper would take from it (``.V``, ``.Q``, ``.policy``)."""
     yield value
+    if isinstance(value, np.integer) or (isinstance(value, np.ndarray) and value.ndim == 0 and
+                                         value.dtype.kind in "iu"):
+        yield int(value)
     for attr in ("V", "Q", "policy", "values"):
         if hasattr(value, attr) and not callable(getattr(value, attr)):
             yield getattr(value, attr)
@@ -690,14 +693,20 @@ def test_forbid_lists_cover_every_reproducer(module_name, tmp_path, monkeypatch)
 
 
 def test_the_search_finds_reproducers():
-    """The search itself works: it finds coursekit.mdp.value_iteration for Lab 1 q2 (through
-    ``.V``) and coursekit.tabular._choose... for nothing it should not."""
-    from coursekit import mdp
-    from coursekit.labs.lab1 import lab
+    """The search finds the side doors of issue 12 (Lab 2 q1 with the private
+    tabular._choose, Lab 3 q1 and q4 with tabular.td_target and tabular.epsilon_greedy, Lab 1
+    q2 with value_iteration(...).V), and they are forbidden, by identity."""
+    from coursekit import mdp, tabular
+    from coursekit.grading.kernel import forbidden_functions
+    from coursekit.labs import lab1, lab2, lab3
 
-    assert _reproduces(mdp.value_iteration, lab["q2"], lab["q2"].cases())
-    assert _reproduces(mdp.q_values, lab["q1"], lab["q1"].cases())
-    assert not _reproduces(mdp.q_values, lab["q2"], lab["q2"].cases())
+    for lab, qid, fn in [(lab1.lab, "q2", mdp.value_iteration), (lab1.lab, "q1", mdp.q_values),
+                         (lab2.lab, "q1", tabular._choose), (lab3.lab, "q1", tabular.td_target),
+                         (lab3.lab, "q4", tabular.epsilon_greedy)]:
+        q = lab[qid]
+        assert _reproduces(fn, q, q.cases()), (qid, fn)
+        assert fn in forbidden_functions(q.forbid).values(), (qid, fn)
+    assert not _reproduces(mdp.q_values, lab1.lab["q2"], lab1.lab["q2"].cases())
 
 
 def _reachable(roots, limit=20_000):
