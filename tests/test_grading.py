@@ -483,7 +483,8 @@ def test_results_written_per_submission(batch):
     assert sorted(p.stem for p in results.glob("*.json")) == sorted(batch.records)
     for stem, record in batch.records.items():
         saved = json.loads((results / f"{stem}.json").read_text())
-        digest = hashlib.sha256((batch.submissions / f"{stem}.ipynb").read_bytes()).hexdigest()
+        path = batch.submissions / f"{stem}.ipynb"
+        digest = "" if path.is_symlink() else hashlib.sha256(path.read_bytes()).hexdigest()
         assert saved["sha256"] == digest
         assert saved["total"] == record["total"] and saved["status"] == record["status"]
         assert saved["questions"] == record["questions"]
@@ -491,7 +492,7 @@ def test_results_written_per_submission(batch):
 
 def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
     submissions, out = tmp_path / "submissions", tmp_path / "out"
-    shutil.copytree(batch.submissions, submissions)
+    shutil.copytree(batch.submissions, submissions, symlinks=True)
     shutil.copytree(batch.out, out)
     saved = {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
 
