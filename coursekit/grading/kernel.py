@@ -147,6 +147,7 @@ class _Harness:
 
         shell = get_ipython()
         publish = shell.display_pub.publish if shell is not None else None
+        self.publish = publish
         self.sent: set[str] = set()
         # the channel the announcements take: a submission that reroutes it is tampering
         session = getattr(shell.display_pub, "session", None) if shell is not None else None
@@ -214,14 +215,25 @@ def install(guards: list[str], views: dict[str, str]) -> None:
     def begin():
         harness.sent.clear()  # the next cell or check announces its calls afresh
 
+    def collect():
+        # the calls of the cell just run, again, after all its output: announcements lost in
+        # a flood of output are still counted
+        publish = harness.publish
+        if publish is not None:
+            publish({MIME_CALL: {"calls": sorted(harness.sent)}})
+
     def case(namespace, request_json, nonce):
         _run_case(harness, namespace, request_json, nonce)
 
-    _entry = (begin, case)
+    _entry = (begin, case, collect)
 
 
 def begin() -> None:
     _entry[0]()
+
+
+def collect() -> None:
+    _entry[2]()
 
 
 def case(namespace: dict, request_json: str, nonce: str) -> None:

@@ -92,7 +92,10 @@ class _Session:
                 if MIME_RESULT in data and len(worker.replies) < 10_000:
                     worker.replies.append(data[MIME_RESULT])
                 if MIME_CALL in data and isinstance(data[MIME_CALL], dict):
-                    worker.calls.add(str(data[MIME_CALL].get("call"))[:200])
+                    said = data[MIME_CALL]
+                    names = [said.get("call")] + (said.get("calls") if isinstance(
+                        said.get("calls"), list) else [])
+                    worker.calls.update(str(n)[:200] for n in names[:1000] if n is not None)
                 return None  # outputs are never kept: megabytes of prints cost nothing
 
             async def _async_handle_timeout(self, timeout, cell=None):
@@ -117,7 +120,7 @@ class _Session:
         self.nb = new_notebook()
         self.client = Client(self.nb, timeout=job["cell_timeout"], allow_errors=True,
                              kernel_name="python3", startup_timeout=120,
-                             interrupt_on_timeout=True, iopub_timeout=10)
+                             interrupt_on_timeout=True, iopub_timeout=30)
 
     def run(self, code: str, timeout: float | None = None):
         from nbformat.v4 import new_code_cell
@@ -128,9 +131,14 @@ class _Session:
         self.client.execute_cell(self.nb.cells[0], 0)
 
     def run_student(self, code: str):
-        """A student's cell or check, with the guards' announcements cleared before it."""
+        """A student's cell or check, with the guards' announcements cleared before it and
+        summed up after it."""
         self.run(f"{_HARNESS}.begin()", timeout=HARNESS_TIMEOUT)
         self.run(code)
+        ran = (self.calls, self.interrupted, self.last_error, self.replies)
+        self.run(f"{_HARNESS}.collect()", timeout=HARNESS_TIMEOUT)
+        self.calls |= ran[0]
+        self.interrupted, self.last_error, self.replies = ran[1], ran[2], ran[3]
 
 
 def _run_job(job: dict) -> None:
