@@ -27,6 +27,7 @@ import warnings
 MIME_RESULT = "application/x-coursekit-result+json"
 MIME_CALL = "application/x-coursekit-call+json"
 
+_PACKAGE = __file__.rsplit("/grading/", 1)[0] + "/"  # coursekit's own source files
 _local = threading.local()  # .paused: calls made by the harness itself (encoding) do not count
 
 
@@ -124,8 +125,13 @@ def install_guards(names: list[str], announce) -> dict[types.FunctionType, types
         clone.__kwdefaults__ = fn.__kwdefaults__
         clone.__dict__.update(fn.__dict__)
 
-        def dispatch(args, kwargs, _clone=clone, _name=dotted):
-            if not _paused():
+        private = fn.__name__.startswith("_")
+
+        def dispatch(args, kwargs, _clone=clone, _name=dotted, _private=private):
+            # A private helper counts when student code calls it, not when coursekit's own
+            # allowed functions do (frame 0 is this, 1 the guarded function, 2 its caller).
+            if not _paused() and not (_private and sys._getframe(2).f_code.co_filename
+                                      .startswith(_PACKAGE)):
                 announce(_name)
             return _clone(*args, **kwargs)
 
