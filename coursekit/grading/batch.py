@@ -147,11 +147,12 @@ def grade(lab: str, submissions, out, workers: int = 2, options: GradeOptions | 
     records, todo = {}, []
     for p in files:
         saved = done_dir / f"{ids[p.name]}.json"
-        if saved.is_file() and not saved.is_symlink() and not p.is_symlink():
+        if saved.is_file() and not saved.is_symlink():
             try:
                 old = json.loads(saved.read_text(encoding="utf-8"))
+                digest = "" if p.is_symlink() else hashlib.sha256(p.read_bytes()).hexdigest()
                 if old.get("file") == p.name and old.get("version") == RESULTS_VERSION and \
-                        old.get("sha256") == hashlib.sha256(p.read_bytes()).hexdigest():
+                        old.get("sha256") == digest:
                     records[p.name] = old
                     continue
             except (ValueError, OSError):

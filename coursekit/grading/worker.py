@@ -35,6 +35,7 @@ import traceback
 from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
 
 MAX_RESTARTS = 8
+INTERRUPT_GRACE = 5  # s a timed-out cell has to stop after the interrupt, or it is lost
 HARNESS_TIMEOUT = 120  # s, for the grader's own cells (installing the harness imports coursekit)
 _HARNESS = "__import__('coursekit.grading.kernel', fromlist=['kernel'])"
 
@@ -76,6 +77,9 @@ class _Session:
     """One kernel: runs cells, evaluates requests; nbclient errors mean the kernel is lost."""
 
     def __init__(self, job):
+        import asyncio
+
+        from jupyter_core.utils import ensure_async
         from nbclient import NotebookClient
         from nbclient.exceptions import CellTimeoutError
         from nbformat.v4 import new_notebook
@@ -104,13 +108,14 @@ class _Session:
                 if not worker.interrupted:
                     worker.interrupted = True
                     await self._async_interrupt()
-                    return None
+                    for _ in range(INTERRUPT_GRACE * 10):  # the reply, if the cell stops
+                        if await ensure_async(self.kc.shell_channel.msg_ready()):
+                            return None
+                        await asyncio.sleep(0.1)
                 raise CellTimeoutError.error_from_timeout_and_cell(
                     "Cell execution timed out", timeout, cell)
 
             async def _async_interrupt(self):
-                from jupyter_core.utils import ensure_async
-
                 await ensure_async(self.km.interrupt_kernel())
 
         self.job = job
