@@ -680,8 +680,7 @@ def _passes(q, case, got) -> bool:
         return False
 
 
-LAB_MODULES = ["coursekit.labs.lab1", "coursekit.labs.lab2", "coursekit.labs.lab3",
-               "coursekit.labs.lab4"]
+LAB_MODULES = sorted(f"coursekit.labs.{p.stem}" for p in (ROOT / "coursekit" / "labs").glob("lab*.py"))
 
 
 def _function_questions(module_name):

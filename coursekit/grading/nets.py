@@ -17,7 +17,6 @@ import json
 import resource
 import subprocess
 import sys
-import threading
 
 from coursekit.checking import Outcome
 
@@ -50,18 +49,8 @@ def judge_nets(lab_path: str, jobs, options, timeout: float) -> dict[int, Outcom
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True,
                             preexec_fn=_limits(options.memory, int(timeout) + 1))
-    out: dict = {}
-
-    def feed():
-        try:
-            proc.stdin.write(request)
-            proc.stdin.close()
-        except OSError:
-            pass
-
-    threading.Thread(target=feed, daemon=True).start()
     try:
-        stdout, stderr = proc.communicate(timeout=timeout)
+        stdout, stderr = proc.communicate(request, timeout=timeout)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
