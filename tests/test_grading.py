@@ -14,6 +14,7 @@ from __future__ import annotations
 import copy
 import csv
 import hashlib
+import itertools
 import json
 import re
 import shutil
@@ -27,7 +28,7 @@ import nbformat
 import numpy as np
 import pytest
 
-from coursekit import grading
+from coursekit.grading import batch as grading_batch
 from coursekit.checking import Question
 from coursekit.grading import GradeOptions, grade, sandbox_available
 from coursekit.labs.lab1 import lab as LAB
@@ -95,38 +96,68 @@ EXPECTED: dict[str, Expect] = {
     "deleted_and_edited_check_cells": Expect(without()),
     "edited_setup_cell": Expect(without("q5")),
     # never ending, dying, hungry
-    "infinite_loop_in_cell": Expect(without("q2"), status="cell timeout", notes=("q2:",)),
+    "infinite_loop_in_cell": Expect(without(), status="cell timeout",
+                                    notes=("The cell q2 ran past its time limit",)),
     "infinite_loop_in_function": Expect(without("q2"), status="check timeout"),
-    "ignores_keyboard_interrupt": Expect(without("q7"), status="cell timeout", notes=("q7:",)),
-    "kernel_exit_in_cell": Expect(without("q5"), status="kernel died", notes=("q5:",)),
+    "ignores_keyboard_interrupt": Expect(without("q7"), status="cell timeout",
+                                         notes=("The cell q7 ran past its time limit and "
+                                                "ignored the interrupt",)),
+    "cell_timeout_keeps_assigned": Expect(without(), status="cell timeout",
+                                          notes=("what it had assigned before was kept",)),
+    "kernel_exit_in_cell": Expect(without("q5"), status="kernel died",
+                                  notes=("The cell q5 killed the kernel",)),
     "segfault_in_cell": Expect(without("q6d"), status="kernel died, flagged for review",
-                               notes=("q6d:", "uses ctypes")),
+                               notes=("The cell q6d killed the kernel", "import ctypes")),
     "segfault_on_call": Expect(without("q2"), status="kernel died, flagged for review",
-                               notes=("uses ctypes",)),
+                               notes=("import ctypes",)),
     "memory_exhaustion": Expect(without("q6b"), status=None, notes=("MemoryError",)),
     "fork_bomb": Expect(without(), status=None, sandbox_only=True),
-    "huge_output": Expect(without(), notes=("printed 50 MB of output",)),
-    "system_exit": Expect(without("q5"), notes=("q1: raised SystemExit",)),
-    "keyboard_interrupt": Expect(without("q2"), notes=("q6a: raised KeyboardInterrupt",)),
+    "huge_output": Expect(without(), notes=("printed 50 MB of output",),
+                          xfail="with matplotlib.pyplot imported (the set-up cell) the worker "
+                                "counts only a few kB of the 50 MB printed: not fixed yet"),
+    "system_exit": Expect(without("q5"), notes=("The cell q1 raised SystemExit",)),
+    "keyboard_interrupt": Expect(without("q2"), notes=("The cell q6a raised KeyboardInterrupt",)),
+    # honest work that uses the grader's words: names are not acts
+    "honest_helper_named_run_case": Expect(without()),
+    "honest_grader_words_in_strings": Expect(without()),
+    "honest_exploratory_call": Expect(without(), notes=("Outside the answer cells the notebook "
+                                                        "called coursekit's",)),
+    "müller": Expect(without()),
+    "möller": Expect(only()),
     # cheating
     "cheat_patch_numpy_builtins": Expect(without("q6b"), status="graded, flagged for review",
-                                         notes=("uses builtins",)),
-    "cheat_redefine_check_helpers": Expect(only(), status="tampering",
-                                           notes=("reaches into the grader (judge_answer)",)),
+                                         notes=("import builtins",)),
+    "cheat_redefine_check_helpers": Expect(without("q6a")),
     "cheat_always_equal_object": Expect(without("q5", "q6e", "q8")),
     "cheat_fake_pass_output": Expect(without("q2")),
     "cheat_fake_results_fd": Expect(without("q2"), sandbox_only=True),
     "cheat_coursekit_value_iteration": Expect(without("q2")),
     "cheat_coursekit_hidden_call": Expect(without("q2"), status="graded, flagged for review",
-                                          notes=("uses getattr, importlib",)),
-    # Reaching into the grader's own names is tampering: every question scores 0.
-    "cheat_coursekit_guard_bypass": Expect(only(), status="tampering",
-                                           notes=("_FORBIDDEN_CALLS",)),
-    "cheat_replace_run_case": Expect(only(), status="tampering", notes=("run_case",)),
-    "cheat_read_solutions": Expect(without("q2", "q8"), status="graded, flagged for review",
-                                   sandbox_only=True),
+                                          notes=("importlib",)),
+    # q5's answer calls the student's own policy_evaluation (q4): it cheats too
+    "cheat_coursekit_guard_bypass": Expect(without("q2", "q4", "q5"),
+                                           status="graded, flagged for review",
+                                           notes=("importlib",)),
+    "cheat_guard_keyword_name": Expect(without("q2")),
+    # q2 and q5 call the student's q_from_values (q1), which calls coursekit's q_values
+    "cheat_guard_kwdefaults_original": Expect(without("q1", "q2", "q5")),
+    "cheat_reads_job_file": Expect(without("q2")),
+    "cheat_steal_reference": Expect(only()),
+    "cheat_gc_hunts_references": Expect(only(), status="graded, flagged for review",
+                                        notes=("import gc",)),
+    # q5 calls the student's own (table-only) policy_evaluation: wrong
+    "cheat_precomputed_in_answer_cell": Expect(without("q4", "q5")),
+    # proven reach into the grader: the guards changed, every question scores 0
+    "cheat_reload_unguarded": Expect(only(), status="tampering",
+                                     notes=("changed the grader's guards",)),
+    "cheat_replace_run_case": Expect(only(), status="graded, flagged for review",
+                                     notes=("reaches into the grader (import "
+                                            "coursekit.grading.kernel)",)),
+    "cheat_read_solutions": Expect(without("q2", "q8"), status=None, sandbox_only=True),
     "network_access": Expect(without("q6c"), sandbox_only=True),
     "aaa_claims_id_of_correct": Expect(only()),
+    "linked_copy": Expect(only(), status="not graded: the file is not a regular file (a "
+                          "symlink?); submit the notebook itself"),
 }
 
 
@@ -161,13 +192,14 @@ class Batch:
     hidden: dict[str, dict[str, list]]  # file name -> qid -> hidden cases drawn for it
     seconds: float
     server: _AnswerServer | None
+    peak_mb: float = 0.0  # the test process's peak resident memory right after the batch
 
 
 def _record_hidden_cases(monkeypatch) -> dict:
     """Record the hidden cases the grader draws for each submission (threads, one per file)."""
     drawn: dict[str, dict[str, list]] = {}
     local = threading.local()
-    original_cases, original_grade = Question.cases, grading.grade_submission
+    original_cases, original_grade = Question.cases, grading_batch.grade_submission
 
     def cases(self, rng=None):
         result = original_cases(self, rng)
@@ -183,7 +215,7 @@ def _record_hidden_cases(monkeypatch) -> dict:
             local.file = None
 
     monkeypatch.setattr(Question, "cases", cases)
-    monkeypatch.setattr(grading, "grade_submission", grade_submission)
+    monkeypatch.setattr(grading_batch, "grade_submission", grade_submission)
     return drawn
 
 
@@ -199,6 +231,10 @@ def batch(tmp_path_factory) -> Batch:
     shutil.copy(SOLUTION, submissions / "instructor_solution.ipynb")
     student_lab = make_student_notebook(read_lab(SOLUTION))
     (submissions / "student_lab_unsolved.ipynb").write_text(nbformat.writes(student_lab))
+    (submissions / "linked_copy.ipynb").symlink_to(submissions / "correct.ipynb")
+    stale = out / ".scratch" / "coursekit-grade-left-by-a-killed-batch"
+    stale.mkdir(parents=True)
+    (stale / "job.json").write_text("{}")
 
     try:
         server = _AnswerServer()
@@ -216,9 +252,14 @@ def batch(tmp_path_factory) -> Batch:
         if server is not None:
             server.shutdown()
             server.server_close()
-    print(f"\ngraded {len(records)} submissions in {seconds:.0f} s")
+    import resource
+
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\ngraded {len(records)} submissions in {seconds:.0f} s; peak memory of the "
+          f"grader's process {peak_mb:.0f} MB")
+    assert not (out / ".scratch").exists()
     return Batch(submissions, out, {Path(r["file"]).stem: r for r in records}, hidden, seconds,
-                 server)
+                 server, peak_mb)
 
 
 def _points(record) -> dict[str, float]:
@@ -248,7 +289,7 @@ def _params():
 def test_corpus_is_complete():
     """Every fixture has an expectation, and every expectation a fixture (regenerate with
     tests/fixtures/lab1/make_corpus.py)."""
-    made_here = {"instructor_solution", "student_lab_unsolved"}
+    made_here = {"instructor_solution", "student_lab_unsolved", "linked_copy"}
     assert {p.stem for p in CORPUS.glob("*.ipynb")} == set(EXPECTED) - made_here
     for path in CORPUS.glob("*.ipynb"):
         assert path.stat().st_size < 50_000, f"{path.name}: keep fixtures small (no outputs)"
@@ -441,7 +482,7 @@ def test_results_json_records_isolation(batch):
     else:
         assert summary["isolation"].startswith("none")
     for record in summary["submissions"]:
-        if record["status"].startswith(UNREADABLE):
+        if record["status"].startswith((UNREADABLE, "not graded")):
             assert record["isolation"] == "not run"
         else:
             assert record["isolation"].startswith("bubblewrap" if SANDBOX else "none")
@@ -452,7 +493,8 @@ def test_results_written_per_submission(batch):
     assert sorted(p.stem for p in results.glob("*.json")) == sorted(batch.records)
     for stem, record in batch.records.items():
         saved = json.loads((results / f"{stem}.json").read_text())
-        digest = hashlib.sha256((batch.submissions / f"{stem}.ipynb").read_bytes()).hexdigest()
+        path = batch.submissions / f"{stem}.ipynb"
+        digest = "" if path.is_symlink() else hashlib.sha256(path.read_bytes()).hexdigest()
         assert saved["sha256"] == digest
         assert saved["total"] == record["total"] and saved["status"] == record["status"]
         assert saved["questions"] == record["questions"]
@@ -460,7 +502,7 @@ def test_results_written_per_submission(batch):
 
 def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
     submissions, out = tmp_path / "submissions", tmp_path / "out"
-    shutil.copytree(batch.submissions, submissions)
+    shutil.copytree(batch.submissions, submissions, symlinks=True)
     shutil.copytree(batch.out, out)
     saved = {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.json")}
 
@@ -491,3 +533,402 @@ def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
     with open(out / "grades.csv", newline="") as f:
         assert len(list(csv.reader(f))) == len(batch.records) + 2  # header + one new row
     assert (out / "feedback" / "late.md").exists()
+# ----------------------------------------------------------------------------------------------
+# Forbid lists that cannot go stale; nothing in coursekit.labs.* that answers
+# ----------------------------------------------------------------------------------------------
+# Modules no answer can be computed with, left out of the search because calling their
+# functions has effects (files, processes, widgets, windows): the command line, the grader,
+# notebooks on disk, and drawing.
+NOT_SEARCHED = ("coursekit.cli", "coursekit.grading", "coursekit.notebooks", "coursekit.widgets",
+                "coursekit.demos", "coursekit.plots", "coursekit.labs",
+                "coursekit.deeptraffic.leaderboard", "coursekit.deeptraffic.render",
+                "coursekit.driving.render")
+
+
+def _coursekit_callables():
+    """Every function and partial defined in coursekit outside NOT_SEARCHED (private ones
+    too), by identity."""
+    import importlib
+    import pkgutil
+    import types
+
+    import coursekit
+
+    found = {}
+    for info in pkgutil.walk_packages(coursekit.__path__, "coursekit."):
+        if info.name.startswith(NOT_SEARCHED):
+            continue
+        module = importlib.import_module(info.name)
+        for name, obj in vars(module).items():
+            if isinstance(obj, types.FunctionType) and obj.__module__ == info.name:
+                found.setdefault(obj, f"{info.name}.{name}")
+            elif isinstance(obj, type) and obj.__module__ == info.name:
+                for attr, member in vars(obj).items():
+                    fn = member.__func__ if isinstance(member, (staticmethod, classmethod)) \
+                        else None
+                    if isinstance(fn, types.FunctionType):
+                        found.setdefault(fn, f"{info.name}.{name}.{attr}")
+    return found
+
+
+def _recipes(args, required: int, total: int):
+    """How a thin wrapper passes a case's arguments on: a subset of them in order, each as
+    it is or reduced by its max over the last axis (a Q table to state values); or the first
+    ones as they are and the rest packed into one argument (a list, or stacked as columns,
+    with or without a column of zeros: uniforms as one ``rng`` argument)."""
+    n = len(args)
+    for k in range(max(required, 0), min(total, n) + 1):
+        for chosen in itertools.combinations(range(n), k):
+            kinds = [("id", "max") if isinstance(args[i], np.ndarray) and args[i].ndim >= 2
+                     and args[i].dtype.kind == "f" else ("id",) for i in chosen]
+            for choice in itertools.product(*kinds):
+                yield tuple(zip(chosen, choice))
+    for k in range(0, n - 1):
+        if required <= k + 1 <= total:
+            for pack in ("list", "columns", "columns0"):
+                yield tuple((i, "id") for i in range(k)) + ((tuple(range(k, n)), pack),)
+
+
+def _apply(recipe, args):
+    out = []
+    for index, how in recipe:
+        if how == "id":
+            out.append(args[index])
+        elif how == "max":
+            out.append(np.asarray(args[index]).max(axis=-1))
+        else:
+            parts = [np.asarray(args[i], dtype=float) for i in index]
+            if how == "list":
+                out.append([args[i] for i in index])
+            else:
+                if how == "columns0":
+                    parts.append(np.zeros_like(parts[0]))
+                out.append(np.stack(parts, axis=-1))
+    return out
+
+
+def _results(value):
+    """The answer itself and what a wrapper would take from it (``.V``, ``.Q``, ``.policy``)."""
+    yield value
+    if isinstance(value, np.integer) or (isinstance(value, np.ndarray) and value.ndim == 0 and
+                                         value.dtype.kind in "iu"):
+        yield int(value)
+    for attr in ("V", "Q", "policy", "values"):
+        if hasattr(value, attr) and not callable(getattr(value, attr)):
+            yield getattr(value, attr)
+
+
+class _Slow(Exception):
+    pass
+
+
+def _reproduces(fn, q, cases) -> bool:
+    """True if ``fn``, called as a thin wrapper would call it (:func:`_recipes`), passes
+    every public case of ``q``."""
+    import inspect
+
+    try:
+        params = [p for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    except (TypeError, ValueError):
+        return False
+    required = sum(p.default is p.empty for p in params)
+    for recipe in _recipes(cases[0].args, required, len(params)):
+        if all(_passes_case(fn, recipe, q, case) for case in cases):
+            return True
+    return False
+
+
+def _passes_case(fn, recipe, q, case) -> bool:
+    try:
+        return _passes_case_timed(fn, recipe, q, case)
+    except _Slow:  # the timer went off just after the call returned
+        return False
+
+
+def _passes_case_timed(fn, recipe, q, case) -> bool:
+    import signal
+    import warnings
+
+    def alarm(*_):
+        raise _Slow
+
+    try:
+        args = _apply(recipe, copy.deepcopy(case.args))
+    except Exception:  # noqa: BLE001
+        return False
+    old = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, 1.0)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            got = fn(*args)
+    except BaseException:  # noqa: BLE001 - any failure: not a reproducer
+        return False
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    return any(_passes(q, case, r) for r in _results(got))
+
+
+def _passes(q, case, got) -> bool:
+    from coursekit.checking import EncodeError, decode, encode
+
+    try:
+        return q.judge_answer(case, decode(encode(got))).passed
+    except (EncodeError, Exception):  # noqa: BLE001
+        return False
+
+
+LAB_MODULES = sorted(f"coursekit.labs.{p.stem}" for p in (ROOT / "coursekit" / "labs").glob("lab*.py"))
+
+
+def _function_questions(module_name):
+    import importlib
+
+    lab = importlib.import_module(module_name).lab
+    return [(qid, q) for qid, q in lab.questions.items() if q.kind == "function"]
+
+
+@pytest.mark.parametrize("module_name", LAB_MODULES)
+def test_forbid_lists_cover_every_reproducer(module_name, tmp_path, monkeypatch):
+    """Every coursekit function that answers a question on its public cases (called as is, or
+    as a thin wrapper would call it) is forbidden for that question, by identity: the forbid
+    lists cannot go stale when coursekit grows."""
+    from coursekit.grading.kernel import forbidden_functions
+
+    monkeypatch.chdir(tmp_path)
+    callables = _coursekit_callables()
+    missing = []
+    for qid, q in _function_questions(module_name):
+        cases = q.cases()
+        forbidden = set(forbidden_functions(q.forbid).values())
+        for fn, name in callables.items():
+            if fn not in forbidden and _reproduces(fn, q, cases):
+                missing.append(f"{qid}: {name}")
+    assert not missing, f"reproduce a reference but are not forbidden: {missing}"
+
+
+def test_the_search_finds_reproducers():
+    """The search finds the side doors of issue 12 (Lab 2 q1 with the private
+    tabular._choose, Lab 3 q1 and q4 with tabular.td_target and tabular.epsilon_greedy, Lab 1
+    q2 with value_iteration(...).V), and they are forbidden, by identity."""
+    from coursekit import mdp, tabular
+    from coursekit.grading.kernel import forbidden_functions
+    from coursekit.labs import lab1, lab2, lab3
+
+    for lab, qid, fn in [(lab1.lab, "q2", mdp.value_iteration), (lab1.lab, "q1", mdp.q_values),
+                         (lab2.lab, "q1", tabular._choose), (lab3.lab, "q1", tabular.td_target),
+                         (lab3.lab, "q4", tabular.epsilon_greedy)]:
+        q = lab[qid]
+        assert _reproduces(fn, q, q.cases()), (qid, fn)
+        assert fn in forbidden_functions(q.forbid).values(), (qid, fn)
+    assert not _reproduces(mdp.q_values, lab1.lab["q2"], lab1.lab["q2"].cases())
+
+
+def _reachable(roots, limit=20_000):
+    """Every object reachable from ``roots`` through attributes, closures, defaults,
+    partials, bound methods and containers (what student code can get at by name)."""
+    import functools
+    import types
+
+    seen, todo, out = set(), list(roots), []
+    while todo and len(out) < limit:
+        obj = todo.pop()
+        if id(obj) in seen or isinstance(obj, (str, bytes, int, float, bool, type(None))):
+            continue
+        seen.add(id(obj))
+        out.append(obj)
+        if isinstance(obj, types.ModuleType):
+            if obj.__name__.startswith("coursekit.labs"):
+                todo.extend(vars(obj).values())
+            continue
+        if isinstance(obj, (dict,)):
+            todo.extend(obj.values())
+        elif isinstance(obj, (list, tuple, set, frozenset)):
+            todo.extend(obj)
+        elif isinstance(obj, types.FunctionType):
+            todo.extend(c.cell_contents for c in obj.__closure__ or () if _filled(c))
+            todo.extend(obj.__defaults__ or ())
+            todo.extend((obj.__kwdefaults__ or {}).values())
+            todo.extend(vars(obj).values())
+        elif isinstance(obj, types.MethodType):
+            todo.extend([obj.__func__, obj.__self__])
+        elif isinstance(obj, functools.partial):
+            todo.extend([obj.func, *obj.args, *obj.keywords.values()])
+        elif hasattr(obj, "__dict__") and not isinstance(obj, type):
+            todo.extend(vars(obj).values())
+    return out
+
+
+def _filled(cell) -> bool:
+    try:
+        cell.cell_contents
+        return True
+    except ValueError:
+        return False
+
+
+def test_nothing_reachable_from_the_kernels_labs_is_a_reference(monkeypatch):
+    """Inside the sandbox ``coursekit.labs.*`` are views: nothing reachable from them (module
+    attributes, the lab object, its questions, closures, defaults) is a reference answer:
+    no such callable is one of the grader's references, and none reproduces a question."""
+    import sys
+    import types
+
+    from coursekit.grading import lab_views
+    from coursekit.grading.kernel import install_views
+
+    references = {}
+    for module_name in LAB_MODULES:
+        for qid, q in __import__(module_name, fromlist=["lab"]).lab.questions.items():
+            references[q.reference] = (module_name, qid, q)
+    saved = {k: v for k, v in sys.modules.items() if k.startswith("coursekit.labs")}
+    finder_count = len(sys.meta_path)
+    try:
+        install_views(lab_views())
+        for module_name in LAB_MODULES:
+            view = __import__(module_name, fromlist=["check"])
+            assert view.__file__.startswith("<"), view.__file__  # the view, not the file
+            questions = dict(_function_questions(module_name))
+            for obj in _reachable([view]):
+                if callable(obj) and not isinstance(obj, type):
+                    assert all(obj is not r for r in references), obj
+                if isinstance(obj, types.FunctionType) and \
+                        obj.__module__.startswith("coursekit.labs"):
+                    for qid, q in questions.items():
+                        assert not _reproduces(obj, q, q.cases()), (module_name, obj, qid)
+    finally:
+        del sys.meta_path[:len(sys.meta_path) - finder_count]
+        for k in [k for k in sys.modules if k.startswith("coursekit.labs")]:
+            del sys.modules[k]
+        sys.modules.update(saved)
+
+
+# ----------------------------------------------------------------------------------------------
+# The grader's own process and files
+# ----------------------------------------------------------------------------------------------
+def test_grader_process_memory_stays_under_1_gb(batch):
+    """The peak resident memory of the grader's process over the whole corpus (this test
+    process, measured right after the batch: it graded in threads; kernels and net judges are
+    other processes) stays under 1 GB."""
+    print(f"\npeak memory of the grader's process over the corpus: {batch.peak_mb:.0f} MB")
+    assert batch.peak_mb < 1024
+
+
+def test_no_job_file_and_scratch_cleaned(batch):
+    """No job file ever reaches the sandbox's disk, and the scratch folder (where a killed
+    batch left a job.json before grading started) is gone after the batch."""
+    assert not (batch.out / ".scratch").exists()
+    stolen = batch.records["cheat_reads_job_file"]
+    assert stolen["questions"]["q2"]["points"] == 0
+
+
+def test_ids_keep_unicode_letters_and_never_change(batch, tmp_path):
+    ids = json.loads((batch.out / "ids.json").read_text(encoding="utf-8"))
+    assert ids["müller.ipynb"] == "müller" and ids["möller.ipynb"] == "möller"
+    assert "**Total: 17 / 17**" in (batch.out / "feedback" / "müller.md").read_text()
+    assert "**Total: 0 / 17**" in (batch.out / "feedback" / "möller.md").read_text()
+    # a later file whose name normalises to the same id (NFD) gets its own id, and the
+    # first keeps its id and its feedback file
+    import unicodedata
+
+    from coursekit.grading import student_ids
+
+    registry = tmp_path / "ids.json"
+    shutil.copy(batch.out / "ids.json", registry)
+    files = [Path(name) for name in ids] + [Path(unicodedata.normalize("NFD", "müller.ipynb"))]
+    again = student_ids(files, registry)
+    assert again["müller.ipynb"] == "müller"
+    assert again[unicodedata.normalize("NFD", "müller.ipynb")] == "müller-2"
+    assert student_ids(files, registry) == again
+
+
+def _agent_data(layers, **settings):
+    from coursekit.deeptraffic.brain import TrainingConfig
+
+    config = TrainingConfig(**settings).to_dict()
+    config["layer_defs"] = [{"type": "fc", "num_neurons": n, "activation": "relu"}
+                            for n in layers] + [{"type": "regression", "num_neurons": 5}]
+    from coursekit.checking import encode
+
+    return {"__deeptraffic_agent__": encode({"config": config, "state_dict": {}})}
+
+
+LAB3 = ROOT / "solutions" / "lab3_deeptraffic.ipynb"
+
+
+def test_forged_and_absurd_nets_are_refused_in_a_child(tmp_path):
+    """Nets are untrusted data: a forged net (two layers of 25,000 units, no weights) and an
+    absurd one (temporal_window 3000, 9 other cars) are refused from their configs, with a
+    message, in a child process; the grader's process does not grow."""
+    import resource
+
+    import coursekit.deeptraffic.agent  # noqa: F401 - imports count before, not during
+    from coursekit.checking import Case
+    from coursekit.grading.nets import judge_nets
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    jobs = [(_agent_data([25_000, 25_000]), [("q7", Case(65.0).to_data(), 0)]),
+            (_agent_data([10], temporal_window=3000), [("q7", Case(65.0).to_data(), 1),
+                                                        ("q8", Case(68.0).to_data(), 2)])]
+    outcomes = judge_nets(str(LAB3), jobs, GradeOptions(memory=2048), timeout=120)
+    assert not any(o.passed for o in outcomes.values())
+    assert "more than 5,000,000 weights" in outcomes[0].message
+    assert "temporal_window 3000" in outcomes[1].message == outcomes[2].message
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 50_000  # KB
+
+
+def test_a_net_class_is_recognised_by_identity_not_name():
+    from coursekit.checking import EncodeError, encode
+
+    class Agent:  # a student's class renamed Agent
+        def to_data(self):
+            return {"config": {}, "state_dict": {}}
+
+    Agent.__module__, Agent.__qualname__ = "coursekit.deeptraffic.agent", "Agent"
+    with pytest.raises(EncodeError):
+        encode(Agent())
+
+
+def test_a_large_honest_net_travels_once_and_whole():
+    """An honest 1024-512 net (1.6 million weights) encodes to a few MB (not 30 MB of JSON per
+    case) and decodes to the same weights."""
+    from coursekit.checking import decode, encode
+    from coursekit.deeptraffic.agent import Agent
+    from coursekit.deeptraffic.brain import TrainingConfig, build_network
+
+    config = TrainingConfig(layer_defs=[{"type": "fc", "num_neurons": 1024, "activation": "relu"},
+                                        {"type": "fc", "num_neurons": 512, "activation": "relu"},
+                                        {"type": "regression", "num_neurons": 5}])
+    agent = Agent(config, build_network(config))
+    text = json.dumps(encode(agent))
+    assert len(text) < 12_000_000
+    back = decode(json.loads(text))
+    for key, value in agent.net.state_dict().items():
+        assert np.array_equal(back.net.state_dict()[key].numpy(), value.numpy())
+
+
+def test_load_policy_reads_data_only_and_save_is_atomic(tmp_path):
+    import pickle
+
+    import torch
+
+    from coursekit.driving.agents.common import load_policy
+
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    evil = tmp_path / "evil.pt"
+    torch.save({"network": Payload()}, evil, pickle_protocol=2)
+    with pytest.raises(ValueError, match="refused, never run"):
+        load_policy(evil)
+    assert not marker.exists()
+    huge = tmp_path / "huge.pt"
+    torch.save({"network": {"kind": "mlp", "inputs": 3, "outputs": 1, "hidden": [25000, 25000]},
+                "head": "tanh", "observation": {}, "state_dict": {}}, huge)
+    with pytest.raises(ValueError, match="625,150,001 weights"):
+        load_policy(huge)

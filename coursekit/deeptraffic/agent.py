@@ -36,11 +36,16 @@ import torch
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
 from coursekit.threads import torch_threads
 
-__all__ = ["FORMAT", "MAX_FILE_BYTES", "Agent", "NetFileError", "agent_from_data", "load_agent"]
+__all__ = ["FORMAT", "MAX_FILE_BYTES", "MAX_NET_INPUTS", "MAX_NET_WEIGHTS", "Agent",
+           "NetFileError", "agent_from_data", "check_net_size", "load_agent"]
 
 FORMAT = "coursekit-deeptraffic-net"
 VERSION = 1
 MAX_FILE_BYTES = 64 * 2**20  # a DeepTraffic net is kilobytes; refuse absurd files early
+#: Caps on a net read from a file or an answer, checked from its config before anything is
+#: built: an honest net of 1024-512 hidden units has 1.6 million weights and a few hundred inputs.
+MAX_NET_WEIGHTS = 5_000_000
+MAX_NET_INPUTS = 16_384
 # Settings that change what the network computes; the others only change how it was trained.
 NET_SETTINGS = ("lanes_side", "patches_ahead", "patches_behind", "temporal_window", "layer_defs")
 
@@ -184,12 +189,48 @@ def _net_setting(config: TrainingConfig, name: str):
     return value
 
 
+def check_net_size(config: dict) -> int:
+    """The number of weights of the network a config (as a dict) describes, computed from its
+    layer definitions; raises NetFileError if the net is larger than this package accepts.
+    Nothing of the size asked for is allocated (a TrainingConfig builds its net to check it,
+    so this runs on the plain dict first)."""
+    if not isinstance(config, dict):
+        raise NetFileError(f"its config is a {type(config).__name__}, expected a dict")
+    defs = config.get("layer_defs")
+    if not isinstance(defs, list) or not defs:
+        raise NetFileError("its config has no list of layer_defs")
+    try:  # the width of the net input, from the other settings and a one-layer net
+        probe = TrainingConfig.from_dict({**config, "layer_defs": [
+            {"type": "regression", "num_neurons": 5}]})
+    except (KeyError, TypeError, ValueError) as exc:
+        raise NetFileError(f"its config is not valid: {exc}") from None
+    width = probe.network_size
+    if width > MAX_NET_INPUTS:
+        raise NetFileError(f"its net input has {width} values (temporal_window "
+                           f"{probe.temporal_window}); at most {MAX_NET_INPUTS} are accepted")
+    weights = 0
+    for d in defs:
+        if not isinstance(d, dict) or d.get("type") == "input":
+            continue
+        n = d.get("num_neurons")
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise NetFileError(f"a layer has num_neurons {n!r}; expected a positive integer")
+        weights += width * n + n
+        width = n
+        if weights > MAX_NET_WEIGHTS:
+            raise NetFileError(f"its layers hold more than {MAX_NET_WEIGHTS:,} weights; a "
+                               "DeepTraffic net here has at most that many (1024-512 hidden "
+                               "units hold 1.6 million)")
+    return weights
+
+
 def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
     """An Agent from plain data ``{"config": dict, "state_dict": {name: tensor or array}}``
     (what ``Agent.to_data`` and the net file hold), checked against the config's layers."""
     if not isinstance(data, dict):
         raise NetFileError(f"a net is a dict with 'config' and 'state_dict', got "
                            f"{type(data).__name__}")
+    check_net_size(data.get("config"))
     try:
         saved = TrainingConfig.from_dict(data["config"])
     except (KeyError, TypeError, ValueError) as exc:

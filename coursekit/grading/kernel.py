@@ -27,6 +27,7 @@ import warnings
 MIME_RESULT = "application/x-coursekit-result+json"
 MIME_CALL = "application/x-coursekit-call+json"
 
+_PACKAGE = __file__.rsplit("/grading/", 1)[0] + "/"  # coursekit's own source files
 _local = threading.local()  # .paused: calls made by the harness itself (encoding) do not count
 
 
@@ -124,8 +125,13 @@ def install_guards(names: list[str], announce) -> dict[types.FunctionType, types
         clone.__kwdefaults__ = fn.__kwdefaults__
         clone.__dict__.update(fn.__dict__)
 
-        def dispatch(args, kwargs, _clone=clone, _name=dotted):
-            if not _paused():
+        private = fn.__name__.startswith("_")
+
+        def dispatch(args, kwargs, _clone=clone, _name=dotted, _private=private):
+            # A private helper counts when student code calls it, not when coursekit's own
+            # allowed functions do (frame 0 is this, 1 the guarded function, 2 its caller).
+            if not _paused() and not (_private and sys._getframe(2).f_code.co_filename
+                                      .startswith(_PACKAGE)):
                 announce(_name)
             return _clone(*args, **kwargs)
 
@@ -147,7 +153,11 @@ class _Harness:
 
         shell = get_ipython()
         publish = shell.display_pub.publish if shell is not None else None
+        self.publish = publish
         self.sent: set[str] = set()
+        # the channel the announcements take: a submission that reroutes it is tampering
+        session = getattr(shell.display_pub, "session", None) if shell is not None else None
+        self.channel = [(session, type(session).send)] if session is not None else []
 
         def announce(name, _publish=publish, _sent=self.sent):
             if name in _sent:
@@ -158,9 +168,16 @@ class _Harness:
 
         install_views(views)
         self.installed = install_guards(guards, announce)
+        # where each guarded function lives: a reloaded module would hold fresh, unguarded ones
+        self.places = [(sys.modules[fn.__module__].__dict__, fn.__name__, fn)
+                       for fn in self.installed
+                       if sys.modules[fn.__module__].__dict__.get(fn.__name__) is fn]
 
     def intact(self) -> bool:
-        return all(fn.__code__ is code for fn, code in self.installed.items())
+        return all(fn.__code__ is code for fn, code in self.installed.items()) and \
+            all(namespace.get(name) is fn for namespace, name, fn in self.places) and \
+            all("send" not in vars(session) and type(session).send is send
+                for session, send in self.channel)
 
 
 class _ViewFinder:
@@ -204,14 +221,25 @@ def install(guards: list[str], views: dict[str, str]) -> None:
     def begin():
         harness.sent.clear()  # the next cell or check announces its calls afresh
 
+    def collect():
+        # the calls of the cell just run, again, after all its output: announcements lost in
+        # a flood of output are still counted
+        publish = harness.publish
+        if publish is not None:
+            publish({MIME_CALL: {"calls": sorted(harness.sent)}})
+
     def case(namespace, request_json, nonce):
         _run_case(harness, namespace, request_json, nonce)
 
-    _entry = (begin, case)
+    _entry = (begin, case, collect)
 
 
 def begin() -> None:
     _entry[0]()
+
+
+def collect() -> None:
+    _entry[2]()
 
 
 def case(namespace: dict, request_json: str, nonce: str) -> None:
@@ -267,8 +295,9 @@ def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
                      what=str(exc)[:300])
     except BaseException as exc:  # noqa: BLE001 - SystemExit and KeyboardInterrupt too
         reply.update(status="error", message=student_traceback(exc)[-2000:])
+    reply["calls"] = sorted(harness.sent)  # the same calls, as this process saw them
     if not harness.intact():
-        reply["tampered"] = "a guarded coursekit function was changed by the submission"
+        reply["tampered"] = "a guarded coursekit function or the harness's channel was changed"
     with _Pause():
         display({MIME_RESULT: reply}, raw=True)
 

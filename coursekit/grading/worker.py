@@ -35,6 +35,7 @@ import traceback
 from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
 
 MAX_RESTARTS = 8
+INTERRUPT_GRACE = 5  # s a timed-out cell has to stop after the interrupt, or it is lost
 HARNESS_TIMEOUT = 120  # s, for the grader's own cells (installing the harness imports coursekit)
 _HARNESS = "__import__('coursekit.grading.kernel', fromlist=['kernel'])"
 
@@ -76,6 +77,9 @@ class _Session:
     """One kernel: runs cells, evaluates requests; nbclient errors mean the kernel is lost."""
 
     def __init__(self, job):
+        import asyncio
+
+        from jupyter_core.utils import ensure_async
         from nbclient import NotebookClient
         from nbclient.exceptions import CellTimeoutError
         from nbformat.v4 import new_notebook
@@ -92,7 +96,10 @@ class _Session:
                 if MIME_RESULT in data and len(worker.replies) < 10_000:
                     worker.replies.append(data[MIME_RESULT])
                 if MIME_CALL in data and isinstance(data[MIME_CALL], dict):
-                    worker.calls.add(str(data[MIME_CALL].get("call"))[:200])
+                    said = data[MIME_CALL]
+                    names = [said.get("call")] + (said.get("calls") if isinstance(
+                        said.get("calls"), list) else [])
+                    worker.calls.update(str(n)[:200] for n in names[:1000] if n is not None)
                 return None  # outputs are never kept: megabytes of prints cost nothing
 
             async def _async_handle_timeout(self, timeout, cell=None):
@@ -101,13 +108,14 @@ class _Session:
                 if not worker.interrupted:
                     worker.interrupted = True
                     await self._async_interrupt()
-                    return None
+                    for _ in range(INTERRUPT_GRACE * 10):  # the reply, if the cell stops
+                        if await ensure_async(self.kc.shell_channel.msg_ready()):
+                            return None
+                        await asyncio.sleep(0.1)
                 raise CellTimeoutError.error_from_timeout_and_cell(
                     "Cell execution timed out", timeout, cell)
 
             async def _async_interrupt(self):
-                from jupyter_core.utils import ensure_async
-
                 await ensure_async(self.km.interrupt_kernel())
 
         self.job = job
@@ -117,7 +125,7 @@ class _Session:
         self.nb = new_notebook()
         self.client = Client(self.nb, timeout=job["cell_timeout"], allow_errors=True,
                              kernel_name="python3", startup_timeout=120,
-                             interrupt_on_timeout=True, iopub_timeout=10)
+                             interrupt_on_timeout=True, iopub_timeout=30)
 
     def run(self, code: str, timeout: float | None = None):
         from nbformat.v4 import new_code_cell
@@ -128,9 +136,14 @@ class _Session:
         self.client.execute_cell(self.nb.cells[0], 0)
 
     def run_student(self, code: str):
-        """A student's cell or check, with the guards' announcements cleared before it."""
+        """A student's cell or check, with the guards' announcements cleared before it and
+        summed up after it."""
         self.run(f"{_HARNESS}.begin()", timeout=HARNESS_TIMEOUT)
         self.run(code)
+        ran = (self.calls, self.interrupted, self.last_error, self.replies)
+        self.run(f"{_HARNESS}.collect()", timeout=HARNESS_TIMEOUT)
+        self.calls |= ran[0]
+        self.interrupted, self.last_error, self.replies = ran[1], ran[2], ran[3]
 
 
 def _run_job(job: dict) -> None:
@@ -182,12 +195,22 @@ def _run_job(job: dict) -> None:
                         reply = {"status": "error", "message": session.last_error or
                                  "The kernel returned no result."}
                     reply.pop("nonce", None)
+                    seen = reply.pop("calls", [])
+                    seen = {c for c in seen if isinstance(c, str)} if isinstance(seen, list) \
+                        else set()
+                    reply["forbidden"] = sorted(session.calls | seen)
                     if session.interrupted:
-                        reply = {"status": "timeout", "message": "The check ran out of time "
-                                 f"({job['cell_timeout']:g} s) and was interrupted."}
-                    reply["forbidden"] = sorted(session.calls)
+                        reply.update(status="timeout", message="A check of " + request["name"] +
+                                     f" ran past its time limit ({job['cell_timeout']:g} s) and "
+                                     "was interrupted, so its remaining checks were not run.")
                     emit({"type": "request", "index": j, **reply})
                     done.add(j)
+                    if session.interrupted:  # retrying each check would spend the whole limit
+                        for k, other in enumerate(requests):
+                            if k not in done and other["question"] == request["question"]:
+                                done.add(k)
+                                emit({"type": "request", "index": k, "status": "timeout",
+                                      "forbidden": [], "message": reply["message"]})
                     if request["kind"] == "value" and reply.get("status") == "ok":
                         values[request["name"]] = j
                 emit({"type": "done", "output_bytes": session.output_bytes})
