@@ -556,8 +556,8 @@ def _coursekit_callables():
 
     found = {}
     for info in pkgutil.walk_packages(coursekit.__path__, "coursekit."):
-        if info.name.startswith(NOT_SEARCHED):
-            continue
+        if info.name.startswith(NOT_SEARCHED) or info.name.endswith(".__main__"):
+            continue  # importing __main__ would run the CLI
         module = importlib.import_module(info.name)
         for name, obj in vars(module).items():
             if isinstance(obj, types.FunctionType) and obj.__module__ == info.name:
@@ -650,6 +650,8 @@ def _passes_case_timed(fn, recipe, q, case) -> bool:
     import signal
     import warnings
 
+    import torch
+
     def alarm(*_):
         raise _Slow
 
@@ -660,7 +662,9 @@ def _passes_case_timed(fn, recipe, q, case) -> bool:
     old = signal.signal(signal.SIGALRM, alarm)
     signal.setitimer(signal.ITIMER_REAL, 1.0)
     try:
-        with warnings.catch_warnings():
+        # A candidate may switch torch's global grad mode off (an evaluation function, say):
+        # enable_grad() restores the mode on exit, so later tests in this process keep theirs.
+        with warnings.catch_warnings(), torch.enable_grad():
             warnings.simplefilter("ignore")
             got = fn(*args)
     except BaseException:  # noqa: BLE001 - any failure: not a reproducer

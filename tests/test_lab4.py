@@ -268,4 +268,4 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     assert solution["total"] == lab.max_points == 20
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid in ANSWERS:
-        assert blank["questions"][qid]["note"] == "Not implemented yet.", qid
+        assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid

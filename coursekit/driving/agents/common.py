@@ -155,7 +155,10 @@ class Policy:
         """Write the policy as data (configs, weights, record) to ``path``, atomically."""
         path = Path(path)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        torch.save({**self.to_data(), "record": self.record}, tmp)
+        data = self.to_data()
+        # Tensors, not numpy arrays: torch.load(weights_only=True) refuses numpy's pickles.
+        data["state_dict"] = {k: torch.from_numpy(v) for k, v in data["state_dict"].items()}
+        torch.save({**data, "record": self.record}, tmp)
         os.replace(tmp, path)
         return path
 
