@@ -445,8 +445,12 @@ def test_feedback_hides_hidden_checks(batch):
             if cases:
                 assert f"hidden checks: {result['hidden_passed']} of {len(cases)} passed" \
                     in sections[qid]
+            # A failed hidden check is named by its kind, its description ("- failed: a random
+            # grid world and V", issue 13); nowhere else may a hidden description appear.
+            elsewhere = "\n".join(line for line in text.splitlines()
+                                  if not line.lstrip().startswith("- failed: "))
             for case in cases:
-                assert case.description not in text  # hidden descriptions ("random world")
+                assert case.description not in elsewhere
                 secret = set(_floats([case.args, case.kwargs]))
                 if q.kind == "function":
                     secret |= set(_floats(q.reference(*copy.deepcopy(case.args),
