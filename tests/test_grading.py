@@ -655,6 +655,8 @@ def _passes_case_timed(fn, recipe, q, case) -> bool:
     import warnings
 
     import torch
+    import torch._dynamo  # noqa: F401 - imported lazily by an optimizer's first step: a timer
+    # going off in the middle of that import would leave it half-initialised for later tests
 
     def alarm(*_):
         raise _Slow
