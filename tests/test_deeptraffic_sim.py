@@ -10,7 +10,7 @@ from coursekit.course import trained_net
 from coursekit.deeptraffic import DeepTrafficConfig, Simulation, evaluate, from_convnetjs
 from coursekit.deeptraffic.config import PATCHES
 from coursekit.deeptraffic.decisions import DecisionSim
-from coursekit.deeptraffic.sim import EMPTY
+from coursekit.deeptraffic.kernels import EMPTY, FEW_ROADS
 
 FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
 NO_ACTION = lambda inputs: np.zeros(len(inputs), dtype=int)
@@ -180,10 +180,10 @@ def test_stamps_of_overlapping_cars_keep_the_later_car():
         sim.x[0, car] = sim.tx[0, car] = 44.0
         sim.lane[0, car], sim.y[0, car] = 2, 300.0
     sim.frame(NO_ACTION)
-    pr, pc = sim._pr, sim._pc
+    pr, pc = sim.map.pad_rows, sim.map.pad_cols
     row = int(np.floor(sim.y[0, 4] / 10)) + 1
-    assert sim._occ[0, pr + row, pc + 2] == 11
-    assert sim._occ[0, pr + 5, pc + 5] == EMPTY
+    assert sim.map.codes[0, pr + row, pc + 2] == 11
+    assert sim.map.codes[0, pr + 5, pc + 5] == EMPTY
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -274,18 +274,20 @@ def test_convnetjs_network_gives_the_originals_outputs():
         evaluate(path, runs=1, frames=2, patches_ahead=5)
 
 
-@pytest.mark.parametrize("n_roads", [3, 30])  # below and above sim._FEW_ROADS
+@pytest.mark.parametrize("n_roads", [3, 30])  # below and above kernels.FEW_ROADS
 def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
-    # _stamp_fast (one division per car, top cells and a running maximum) must build the same
-    # map as _stamp_general (the original's 7 x 2 samples per car), frame after frame.
+    # _stamp_rows (few roads: one division per car, 8 cells) and _stamp_tops (many roads: top
+    # cells and a running maximum) must build the same map as _stamp_samples (the original's
+    # 7 x 2 samples per car), frame after frame.
+    assert (n_roads < FEW_ROADS) == (n_roads == 3)
     fast, general = fresh(n_roads, seed=3), fresh(n_roads, seed=3)
-    general._general_stamps = True
+    general.map.general_stamps = True
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     with np.errstate(all="ignore"):
         for _ in range(800):
             fast.frame(lambda x: rng_a.integers(0, 5, len(x)))
             general.frame(lambda x: rng_b.integers(0, 5, len(x)))
-            assert np.array_equal(fast._occ, general._occ)
+            assert np.array_equal(fast.map.codes, general.map.codes)
             assert np.array_equal(fast.y, general.y) and np.array_equal(fast.c, general.c)
 
 
@@ -298,10 +300,11 @@ def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas():
     sim.x[0, 4] = sim.tx[0, 4] = 44.0
     sim.lane[0, 4], sim.y[0, 4] = 2, 300.0  # rows 30..33 exactly
     calls = []
-    fast_stamp = sim._stamp_fast
-    sim._stamp_fast = lambda floors: calls.append("fast") or fast_stamp(floors)
-    cells = sim._stamp()
+    for name in ("_stamp_rows", "_stamp_tops"):
+        kernel = getattr(sim.map, name)
+        setattr(sim.map, name, lambda floors, k=kernel: calls.append("fast") or k(floors))
+    cells = sim.map.stamp(sim.x, sim.y, sim.speed)
     assert calls == [] and cells.shape == (4, 1, 20)
-    pr, pc = sim._pr, sim._pc
-    column = sim._occ[0, pr:pr + PATCHES, pc + 2]
+    pr, pc = sim.map.pad_rows, sim.map.pad_cols
+    column = sim.map.codes[0, pr:pr + PATCHES, pc + 2]
     assert list(np.flatnonzero(column == 4)) == [30, 31, 32, 33]

@@ -21,8 +21,30 @@ from __future__ import annotations
 from dataclasses import dataclass
 from numbers import Integral
 
+import numpy as np
+
+from coursekit.deeptraffic.rng import MODULUS
+
 __all__ = [
     "ACTIONS",
+    "EGO_BLOCK_PATCH",
+    "EGO_GAS",
+    "EGO_X",
+    "EGO_Y",
+    "INITIAL_SAFETY",
+    "LANE_CHANGE_STATE",
+    "LATERAL_STEP",
+    "NAN_POSITION_ERROR",
+    "RED_GAS",
+    "ROW_MARGIN",
+    "SAFETY_CAP",
+    "SAFETY_DY",
+    "SAMPLE_DX",
+    "SAMPLE_DY",
+    "SPAWN_BLOCK",
+    "SPAWN_BOTTOM",
+    "SPAWN_TOP",
+    "check_actions",
     "FRAMES_PER_DECISION",
     "LANES",
     "LANE_WIDTH",
@@ -46,10 +68,58 @@ ACTIONS = ("no action", "accelerate", "decelerate", "lane change left", "lane ch
 MAX_OTHER_AGENTS = 9  # the original allows 0..9 after loading
 PASS_MARK = 65.0  # mph: the course's requirement for a trained net
 
+# The cars (the rules that use these are in ``exact.py``, the game on one road, and ``sim.py``).
+EGO_Y = 525.0  # the ego's starting top edge; the scroll keeps it near there
+EGO_X = 64.0  # 20*3 + 4: lane 3
+LATERAL_STEP = 20 / 30  # px per frame while changing lanes: a lane change takes 30 frames
+RED_GAS = 1.7  # extra red cars start at 68 mph
+EGO_GAS = 2.0  # the ego starts at 80 mph
+INITIAL_SAFETY = 1.0  # a new car's c (the constructor sets 1; the safety system sets 2 when free)
+SPAWN_TOP, SPAWN_BOTTOM = -34.0, 734.0  # where a car that left the map comes back
+SPAWN_BLOCK = range(-4, 12)  # patches around a placed car where no other car may start
+EGO_BLOCK_PATCH = int(EGO_Y // 10 + 4)  # 56: the ego's block is around this patch
+# A car covers the cells hit by these sample points (px from its top-left corner).
+SAMPLE_DX = (0.0, 10.0)
+SAMPLE_DY = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
+SAFETY_DY = (10.0, 20.0, 30.0, 40.0)  # the safety system looks 1..4 patches ahead
+SAFETY_CAP = (0.0, 0.5, 1.0, 1.5)  # 0.5*(d-1): stop with a car 1 patch ahead
+
+# Shortcuts both engines take, chosen so that they change no number:
+# A car's 7 stamp samples y + 0, 5, ..., 30 cover exactly the 4 rows floor(y/10) .. + 3 when
+# y/10 is at least this far from a whole number. Rounding moves y + dy (|y + dy| < 810) by at
+# most 1e-13 and the division by 10 adds 1e-14, so a margin of 1e-9 leaves every shifted
+# sample's floor equal to floor(y/10) + dy/10.
+ROW_MARGIN = 1e-9
+# Below this Park-Miller state a draw U = (state - 1)/(2**31 - 2) is < 0.985 < 0.99, so it
+# cannot trigger a random lane change (whose threshold is 0.99 + 0.004*c, c >= 0).
+LANE_CHANGE_STATE = int(0.985 * (MODULUS - 1))
+NAN_POSITION_ERROR = ("a car's position became NaN: its gas reached exactly 0 behind a stopped "
+                      "car, and the safety factor 0/0 is NaN (the original game breaks down "
+                      "there too)")
+
 # Upper limits that keep the learning input on a sensible part of the road. The road has 7 lanes
 # (so 6 lanes to a side see all of it) and 70 patches.
 MAX_LANES_SIDE = LANES - 1
 MAX_PATCHES = PATCHES
+
+
+def check_actions(actions, n: int, what: str = "policy") -> np.ndarray:
+    """``actions`` as an int64 array of shape (n,), or a ValueError saying what was wrong."""
+    arr = np.asarray(actions)
+    if arr.shape != (n,):
+        raise ValueError(f"{what} must return one action per input row, shape ({n},), "
+                         f"got shape {arr.shape}")
+    whole = arr.dtype.kind in "iub" or (arr.dtype.kind == "f" and np.all(np.isfinite(arr))
+                                         and np.all(arr == np.round(arr)))
+    if not whole:
+        raise ValueError(f"{what} must return integer actions 0..4, got {arr.dtype} "
+                         f"values such as {arr.ravel()[:3]}")
+    arr = arr.astype(np.int64)
+    if n and (arr.min() < 0 or arr.max() >= N_ACTIONS):
+        bad = arr[(arr < 0) | (arr >= N_ACTIONS)][0]
+        raise ValueError(f"{what} returned action {bad}; actions must be 0..4 (0 no action, "
+                         "1 accelerate, 2 decelerate, 3 left, 4 right)")
+    return arr
 
 
 def _check_int(name: str, value, low: int, high: int) -> int:

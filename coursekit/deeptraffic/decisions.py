@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from coursekit.deeptraffic.config import FRAMES_PER_DECISION, DeepTrafficConfig
-from coursekit.deeptraffic.sim import Simulation, check_actions
+from coursekit.deeptraffic.config import FRAMES_PER_DECISION, DeepTrafficConfig, check_actions
+from coursekit.deeptraffic.sim import Simulation
 
 __all__ = ["DecisionSim"]
 
@@ -54,8 +54,9 @@ class DecisionSim:
         draws = np.random.default_rng(draw_seed).random((self.n_roads, 40))
         with np.errstate(divide="ignore", invalid="ignore"):
             self.sim.reset(seeds, draws)
-            self.sim._head(None)
+            self.sim.drive()
             self._obs = self._observe_now()
+            self.sim.decision_rewards()  # the first decision point comes with no reward
         self.done = False
         return self._obs
 
@@ -66,10 +67,9 @@ class DecisionSim:
         return self._obs
 
     def _observe_now(self) -> np.ndarray:
-        """Steps 6 and 8 of a decision frame for every agent; restarts the speed sums."""
+        """Steps 6 and 8 of a decision frame for every agent."""
         inputs, _ = self.sim.ego_decision_inputs()
         obs = [inputs] + [self.sim.learning_inputs(i) for i in range(1, self.n_agents)]
-        self.sim.N[:] = 0.0
         return np.stack(obs, axis=1)
 
     def step(self, actions):
@@ -92,12 +92,12 @@ class DecisionSim:
                 sim.apply_actions(agent, check_actions(actions[:, agent], self.n_roads,
                                                        what="actions"))
             while True:
-                sim._tail()
+                sim.end_frame()
                 speeds.append(sim.speed[:, :self.n_agents].copy())
                 if sim.frames_done >= self.frames:
                     break
-                sim._head(None)  # no policy: the other agents acted with the ego
-                if sim.G % FRAMES_PER_DECISION == 0:
+                sim.drive()  # no policy: the other agents acted with the ego
+                if sim.decision_due:
                     break
             window = np.stack(speeds, axis=2)
             if sim.frames_done >= self.frames:  # the episode ends between decision points
@@ -105,7 +105,7 @@ class DecisionSim:
                 reward = (window.mean(axis=2) * FRAMES_PER_DECISION - 60) / 20
                 obs = self._obs
             else:
-                reward = (sim.N - 60) / 20
+                reward = sim.decision_rewards()
                 obs = self._observe_now()
         self._obs = obs
         return obs, reward, 20 * window, self.done

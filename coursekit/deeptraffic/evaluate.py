@@ -52,10 +52,10 @@ from functools import partial
 import numpy as np
 
 from coursekit.deeptraffic import rng
-from coursekit.deeptraffic.config import N_CARS, DeepTrafficConfig
+from coursekit.deeptraffic.config import N_CARS, DeepTrafficConfig, check_actions
 from coursekit.deeptraffic.exact import ExactRoad
 from coursekit.deeptraffic.policy import ConvNetJSNet, as_policy
-from coursekit.deeptraffic.sim import Simulation, check_actions
+from coursekit.deeptraffic.sim import Simulation
 
 __all__ = [
     "MODES",

@@ -29,25 +29,24 @@ import numpy as np
 
 from coursekit.deeptraffic import rng
 from coursekit.deeptraffic.config import (
-    FRAMES_PER_DECISION,
-    LANES,
-    N_ACTIONS,
-    N_CARS,
-    PATCHES,
-    DeepTrafficConfig,
-)
-from coursekit.deeptraffic.sim import (
-    _LANE_CHANGE_STATE,
-    _NAN_POSITION,
-    _ROW_MARGIN,
     EGO_BLOCK_PATCH,
     EGO_GAS,
     EGO_Y,
+    FRAMES_PER_DECISION,
     INITIAL_SAFETY,
+    LANE_CHANGE_STATE,
+    LANES,
     LATERAL_STEP,
+    N_ACTIONS,
+    N_CARS,
+    NAN_POSITION_ERROR,
+    PATCHES,
     RED_GAS,
+    ROW_MARGIN,
+    SPAWN_BLOCK,
     SPAWN_BOTTOM,
     SPAWN_TOP,
+    DeepTrafficConfig,
     check_actions,
 )
 
@@ -151,8 +150,7 @@ class ExactRoad:
             self.a[i] = RED_GAS
         self.a[0] = EGO_GAS
         self.speed = [c * a for c, a in zip(self.c, self.a)]
-        self.G = 0
-        self.E = 1.5
+        self.scroll = 1.5  # the original's E: added to every y, it keeps the ego near y = 525
         self.score_sum = 0.0
         self.frames_done = 0
         self._changing = False
@@ -165,7 +163,7 @@ class ExactRoad:
         free = list(range(7 * PATCHES))
 
         def remove_block(patch, lane):
-            for g in range(-4, 12):
+            for g in SPAWN_BLOCK:
                 p = patch + g
                 k = 7 * p + lane
                 if 0 <= p < PATCHES and k in free:
@@ -194,15 +192,15 @@ class ExactRoad:
         n_red, lane_top, floor = self.n_red, self._lane_top, math.floor
         grid = self._map
         grid[:] = self._template  # 1. clear the map
-        E, v, sliding = self.E, self.v, self._changing
+        scroll, v, sliding = self.scroll, self.v, self._changing
         # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
         # in car i's safety column at its top row, or -1 when its rows must be computed by
         # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
         safety_top = self._safety_top
         changing = False
-        low, high, last_top = _ROW_MARGIN, 1 - _ROW_MARGIN, PATCHES - 4
+        low, high, last_top = ROW_MARGIN, 1 - ROW_MARGIN, PATCHES - 4
         for i, sp in enumerate(SP):
-            y = Y[i] - (sp - E)
+            y = Y[i] - (sp - scroll)
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
                 v = self._respawn(i, y, v)
                 safety_top[i] = -1  # entirely off the map: its stamp writes nothing
@@ -224,7 +222,7 @@ class ExactRoad:
             # On its lane (x = 20*lane + 4), so every column of the car is its lane's.
             q = y / 10
             row0 = floor(q)
-            if not low <= q - row0 <= high:  # see sim._ROW_MARGIN
+            if not low <= q - row0 <= high:  # see config.ROW_MARGIN
                 safety_top[i] = self._stamp(X[i], y, sp)
                 continue
             # The car covers rows row0 .. row0 + 3; only cells on the road are written.
@@ -236,7 +234,7 @@ class ExactRoad:
                 grid[k - row0 + lo:k - row0 + hi + 1] = [sp] * (hi - lo + 1)
         self._changing = changing
         # 3. Scroll.
-        self.E = 1.5 - (Y[0] - EGO_Y)
+        self.scroll = 1.5 - (Y[0] - EGO_Y)
         # 4. Safety system, then (white cars) a random lane change, car by car.
         multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
         for i, k, ai in zip(range(N_CARS), safety_top, A):
@@ -251,12 +249,12 @@ class ExactRoad:
             SP[i] = c * ai
             if i >= n_red:
                 v = v * multiplier % modulus  # (rng.step, inlined)
-                if v > _LANE_CHANGE_STATE and rng.uniform(v) > 0.99 + 0.004 * c:
+                if v > LANE_CHANGE_STATE and rng.uniform(v) > 0.99 + 0.004 * c:
                     v = v * multiplier % modulus
                     self.try_lane_change(i, -1 if rng.uniform(v) > 0.5 else 1)
         self.v = v
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
-        phase = self.G % FRAMES_PER_DECISION
+        phase = self.frames_done % FRAMES_PER_DECISION  # the original's G mod 30
         if phase and phase % 3 == 0 and phase // 3 < n_red:
             self._decide(phase // 3, policy)
         # 6., 8., 9. The ego's second stamp, its decision and action.
@@ -264,8 +262,7 @@ class ExactRoad:
             self._stamp_ego()
             self._decide(0, policy)
         # 10. The score: O += max(0, c_i*a_i) / n_red, red car by red car.
-        self.G += 1
-        self.frames_done += 1
+        self.frames_done += 1  # the original's G
         if n_red == 1:
             sp = SP[0]
             self.score_sum += sp if not sp <= 0.0 else 0.0  # (numpy's maximum keeps a NaN)
@@ -279,7 +276,7 @@ class ExactRoad:
         and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v``; returns
         the new state of ``v``."""
         if math.isnan(y):
-            raise FloatingPointError(_NAN_POSITION)
+            raise FloatingPointError(NAN_POSITION_ERROR)
         v = rng.step(v)
         lane = math.floor(7 * rng.uniform(v))
         self.lane[i] = lane
@@ -299,7 +296,7 @@ class ExactRoad:
         col0, col1, col_s = floor(x / 20), floor((x + 10) / 20), floor((x + 7.5) / 20)
         q = y / 10
         row0 = floor(q)
-        if _ROW_MARGIN <= q - row0 <= 1 - _ROW_MARGIN:
+        if ROW_MARGIN <= q - row0 <= 1 - ROW_MARGIN:
             row6, top = row0 + 3, self._lane_top[0] + col_s * H + row0
         else:
             row6, top = floor((y + 30) / 10), -1
