@@ -76,8 +76,32 @@ def test_bad_overlay_names_raise_a_clear_error(sim):
         render.animate(0, frames=2, overlay="map")
 
 
+def test_the_renderers_map_is_the_simulations_map():
+    """What the renderer draws is the simulation's own map, value for value, on every road,
+    before the first frame and after (few and many roads: both stamping paths)."""
+    for n_roads in (2, 20):
+        sim = Simulation(n_roads, DeepTrafficConfig(other_agents=2))
+        sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(1).random((n_roads, 40)))
+        policy = _random_policy()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for f in range(120):
+                if f % 20 == 0:
+                    own = sim.occupancy_map()
+                    for road in range(n_roads):
+                        assert np.array_equal(render.occupancy_map(sim, road), own[road],
+                                              equal_nan=True)
+                    # every car on the road is in the map, in the cells the rule gives
+                    for road in range(n_roads):
+                        car = 7
+                        y, x = sim.y[road, car], sim.x[road, car]
+                        row, col = int(np.floor((y + 15) // 10)), int(np.floor(x // 20))
+                        if 0 <= row < 70:
+                            assert own[road, row, col] < 100
+                sim.frame(policy)
+
+
 def test_map_and_safety_cells_agree_with_the_simulation():
-    """The rebuilt map has the simulation's cars in the learning input's cells, and the safety
+    """The map has the simulation's cars in the learning input's cells, and the safety
     cells ahead hold a car exactly when the safety system slowed the ego (c < 2)."""
     config = DeepTrafficConfig(lanes_side=3, patches_ahead=20, patches_behind=10)
     sim = Simulation(4, config, track_passed=True)

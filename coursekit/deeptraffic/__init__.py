@@ -8,8 +8,10 @@ Modules (read in this order)
 ----------------------------
 ``config``   the road's constants and the student's parameters (``DeepTrafficConfig``)
 ``rng``      the Park-Miller generator of the original
-``sim``      the game, frame by frame, on many roads at once (``Simulation``)
-``exact``    the same game on one road in plain Python floats (``ExactRoad``), for exact mode
+``exact``    the game on one road in plain Python floats (``ExactRoad``): the rules as the
+             original runs them, and the engine of exact mode
+``sim``      the same game, frame by frame, on many roads at once (``Simulation``)
+``kernels``  ``sim``'s speed layer: the roads' occupancy map, stamping, the safety system
 ``policy``   constant policies, callables and ConvNetJS networks (``from_convnetjs``)
 ``evaluate`` the original evaluation, ``mode="exact"`` (run for run) or ``"fast"``
 ``decisions`` the decision-level step API for learners (``DecisionSim``)

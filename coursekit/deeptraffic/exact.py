@@ -1,7 +1,12 @@
-"""The game on one road in plain Python: the engine of ``evaluate``'s exact mode.
+"""The game on one road in plain Python: the rules of DeepTraffic, and exact mode's engine.
 
-Why a second implementation
----------------------------
+This module is the specification of the game: ``ExactRoad.frame`` runs the original's frame
+(MIT 6.S094 DeepTraffic, 2018 site code; the reference ``deeptraffic.md``, "One frame") step by
+step, car by car, in Python floats. ``sim.Simulation`` runs the same rules on many roads at once
+with numpy (its speed layer is ``kernels.py``); the constants both use are in ``config.py``.
+
+Why two implementations
+-----------------------
 The exact evaluation is a chain of 500 runs on a single road (see ``evaluate.py``), 20 cars a
 frame. On 20 numbers a numpy call costs about a microsecond of overhead whatever it computes,
 and a frame of ``Simulation`` makes about a hundred of them; the same frame written as loops
@@ -11,8 +16,7 @@ formula here is written as in ``sim.py``, operation for operation, so both give 
 numbers bit for bit. ``tests/test_deeptraffic_exact.py`` runs the two side by side and compares
 every car's position, gas, safety factor and lane after every frame.
 
-``ExactRoad`` follows ``Simulation``'s frame (see the module docstring of ``sim.py`` for the
-rules and the quirks of the original). What differs is only representation:
+What differs from ``Simulation`` is only representation:
 
 * The map is a flat list of the *values* the original stores (100 empty, a car's speed, NaN
   off the road), column by column: cell (col, row) is ``_map[(col + pc) * H + row + pr]``, so

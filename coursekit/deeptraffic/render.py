@@ -18,18 +18,16 @@ Overlays (``overlay=``; names are case-insensitive, "-", "_" and " " are the sam
 "full map"          the occupancy grid coloured by value: empty (100) dark, a car's cells by its
                     speed in mph.
 
-The map values are rebuilt here from the public car state (``x``, ``y``, ``c``, ``a``) by the
-original's stamping rule (sample points x + {0, 10}, y + {0, 5, ..., 30}, cars in index order,
-later cars on top, the ego last), so the view does not depend on the simulation's internal
-map layout. The cars that occupy a cell are the same as the simulation's; the value is the
-car's current speed ``c*a`` (the simulation stamps the speed it had before this frame's
-safety check, a difference of at most one frame).
+The maps drawn are the simulation's own (``Simulation.occupancy_map``, copied into the
+``RoadState``): the value in a cell is the speed the car covering it was stamped with this
+frame, as the original stores it. Only where the safety system and a lane change look (one
+formula each, the reference's "safety" and "try a lane change") is computed here.
 
 API
 ---
 ``draw_road(sim, road=0, overlay=None, ax=None)``   draw one road onto a matplotlib Axes.
 ``frame_image(sim, road=0, overlay=None)``          the same as an RGB uint8 array (H, W, 3).
-``occupancy_map(sim, road=0)``                      the (70, 7) map, 100 empty, else c*a.
+``occupancy_map(sim, road=0)``                      the (70, 7) map, 100 empty, else a speed.
 ``snapshot(sim, road=0)``                           a ``RoadState``, what the drawing needs.
 ``simulate(policy, frames, seed=...)``              a policy driving one road: RoadStates.
 ``animate(policy, frames=300, overlay=None, seed=1)`` a ``matplotlib.animation.FuncAnimation``
@@ -110,7 +108,8 @@ class RoadState:
     x, y: the cars' top-left corners (px); lane: target lanes; a, c: gas and safety factor;
     n_red: the ego and other agents (cars 0..n_red-1 are red); inputs: the ego's learning input
     as the simulation reads it (or None); passed: cars passed (None when not tracked);
-    frame: frames done; score: the run's average mph so far (None before the first frame).
+    frame: frames done; score: the run's average mph so far (None before the first frame);
+    map: the simulation's occupancy map of the road (70, 7), or None (not given).
     """
 
     x: np.ndarray
@@ -124,6 +123,7 @@ class RoadState:
     passed: int | None = None
     frame: int = 0
     score: float | None = None
+    map: np.ndarray | None = None
 
     @property
     def speed(self) -> np.ndarray:
@@ -159,26 +159,20 @@ def snapshot(sim, road: int = 0) -> RoadState:
                      lane=np.array(sim.lane[road]), a=np.array(sim.a[road], dtype=float),
                      c=np.array(sim.c[road], dtype=float), n_red=int(sim.n_red),
                      config=sim.config, inputs=inputs, passed=passed, frame=frames_done,
-                     score=score)
+                     score=score, map=np.array(sim.occupancy_map(road)))
 
 
 def occupancy_map(sim, road: int = 0) -> np.ndarray:
-    """The occupancy map of one road, shape (70 patches, 7 lanes): 100 empty, else a car's c*a.
+    """The occupancy map of one road, shape (70 patches, 7 lanes): 100 empty, else the speed
+    the car covering the cell was stamped with; row 0 is the top of the road (the far front).
 
-    Rebuilt from the cars' positions by the original's stamping rule (see the module
-    docstring); row 0 is the top of the road (the far front).
+    It is the simulation's own map (``Simulation.occupancy_map``); a ``RoadState`` made by
+    hand without one has an empty map.
     """
     state = snapshot(sim, road)
-    grid = np.full((PATCHES, LANES), 100.0)
-    order = list(range(1, len(state.x))) + [0]  # index order; the ego's second stamp last
-    for car in order:
-        rows = np.floor((state.y[car] + np.arange(0, 31, 5)) / PATCH_LENGTH).astype(int)
-        cols = np.floor((state.x[car] + np.array([0.0, 10.0])) / LANE_WIDTH).astype(int)
-        rows = rows[(rows >= 0) & (rows < PATCHES)]
-        cols = cols[(cols >= 0) & (cols < LANES)]
-        if len(rows) and len(cols):
-            grid[np.ix_(rows, cols)] = state.speed[car]
-    return grid
+    if state.map is None:
+        return np.full((PATCHES, LANES), 100.0)
+    return np.array(state.map, dtype=float)
 
 
 def _read(grid: np.ndarray, row: int, col: int, default: float) -> float:

@@ -159,6 +159,7 @@ class Simulation:
         self.frames_done = 0
         self._changing = False
         self._ready = True
+        self._map_ready = False  # the map is stamped by the first frame
 
     def _place(self) -> None:
         """The original's placement: cars 1..19 start at random free cells (stream ``u``).
@@ -236,6 +237,7 @@ class Simulation:
             self._respawn()
         # 1.-2. Clear the map and stamp every car; keep where the safety system reads.
         safety_cells = self.map.stamp(self.x, y, self.speed)
+        self._map_ready = True
         # 3. Scroll.
         self.scroll = 1.5 - (y[:, :1] - EGO_Y)
         # 4. Safety system, then the white cars' random lane changes (in car order each).
@@ -310,6 +312,9 @@ class Simulation:
         """The map as the original stores it: 100 in an empty cell, else the speed the car
         covering it was stamped with; shape (n_roads, 70 patches, 7 lanes), or (70, 7) for one
         ``road``. Row 0 is the top of the road (the far front)."""
+        if not self._map_ready:  # before the first frame: the start positions, stamped
+            self.map.stamp(self.x, self.y, self.speed)
+            self._map_ready = True
         values = self.map.road_values()
         return values if road is None else values[road]
 
