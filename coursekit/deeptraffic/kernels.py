@@ -313,10 +313,9 @@ class LaneChangeDraws:
 
     The draws are sequential in car order and a triggered car draws twice, so car j's draw is
     at position j + (number of triggered cars before j). Most roads trigger nobody in a frame:
-    their draws are one block of one per white car. The few roads where a car triggers are
-    redone with the positions found by iterating "positions from triggers, triggers from
-    positions", which reaches the sequential answer (each round fixes at least one more car,
-    from the front) in a round or two.
+    their draws are one block of one per white car, drawn for all roads at once. On a road
+    where one does, the draws up to its first triggered car are that block's; from there on
+    they are redone one by one in Python integers, as ``exact.py`` does (a few roads a frame).
     """
 
     def __init__(self, n_roads: int, n_white: int):
@@ -338,28 +337,34 @@ class LaneChangeDraws:
         if states.max() <= LANE_CHANGE_STATE:
             return v_next, none, none, none
         maybe = np.flatnonzero(states > LANE_CHANGE_STATE)
-        if maybe.size:
-            roads, j = np.divmod(maybe, nw)
-            threshold = 0.99 + 0.004 * c_white[roads, j]
-            maybe = maybe[rng.to_uniform(states.reshape(-1)[maybe]) > threshold]
-        if not maybe.size:
+        roads, j = np.divmod(maybe, nw)
+        threshold = 0.99 + 0.004 * c_white[roads, j]
+        first = maybe[rng.to_uniform(states.reshape(-1)[maybe]) > threshold]
+        if not first.size:
             return v_next, none, none, none
-        roads = np.unique(maybe // nw)  # only these roads draw more
-        threshold = 0.99 + 0.004 * c_white[roads]
-        trig = rng.to_uniform(states[roads]) > threshold
-        states = rng.next_states(v[roads], 2 * nw)  # room for a second draw per car
-        uniforms = rng.to_uniform(states)
-        row = np.arange(len(roads))[:, None] * (2 * nw)
-        first = np.arange(nw) + row
-        for _ in range(nw + 1):
-            pos = first + np.cumsum(trig, axis=1) - trig
-            new = uniforms.ravel()[pos] > threshold
-            if not np.count_nonzero(new != trig):
-                break
-            trig = new
-        else:  # pragma: no cover - the iteration provably ends within nw + 1 rounds
-            raise RuntimeError("lane-change draws did not settle")
-        v_next[roads] = states.ravel()[row[:, 0] + nw + trig.sum(axis=1) - 1]
-        sub, j = np.nonzero(trig)
-        left = uniforms.ravel()[pos[sub, j] + 1] > 0.5
-        return v_next, roads[sub], j, np.where(left, -1, 1)
+        # The first triggered car of each road (``first`` is in road-major order).
+        roads, j = np.divmod(first, nw)
+        keep = np.ones(len(roads), dtype=bool)
+        keep[1:] = roads[1:] != roads[:-1]
+        out_roads, out_cars, out_dirs = [], [], []
+        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
+        for road, j0 in zip(roads[keep].tolist(), j[keep].tolist()):
+            state = int(states[road, j0])
+            c_road = c_white[road].tolist()
+            car = j0
+            while True:  # car ``car`` has triggered with the draw ``state``
+                state = state * multiplier % modulus
+                out_roads.append(road)
+                out_cars.append(car)
+                out_dirs.append(-1 if rng.uniform(state) > 0.5 else 1)
+                car += 1
+                while car < nw:
+                    state = state * multiplier % modulus
+                    if state > LANE_CHANGE_STATE and rng.uniform(state) > 0.99 + 0.004 * c_road[car]:
+                        break
+                    car += 1
+                else:
+                    break
+            v_next[road] = state
+        return (v_next, np.array(out_roads, dtype=np.intp), np.array(out_cars, dtype=np.intp),
+                np.array(out_dirs))
