@@ -92,12 +92,8 @@ def trajectory(n_roads, config, frames, general=False, track_passed=False, seed=
 def fingerprints(quick=False) -> dict:
     out = {}
     t = time.process_time()
-    net = None
-    try:
-        from coursekit.course import trained_net
-        net = trained_net("default")
-    except Exception:  # pragma: no cover
-        pass
+    from coursekit.course import trained_net
+    net = trained_net("default")
     # Fast mode.
     for name, policy, kwargs in (
             ("fast a0 seed0", 0, {}), ("fast a3 seed1", 3, {"seed": 1}),
@@ -105,8 +101,6 @@ def fingerprints(quick=False) -> dict:
             ("fast mixed behind5 batch70", mixed_policy, {"patches_behind": 5,
                                                           "batch_roads": 70}),
             ("fast net seed0", net, {})):
-        if policy is None:
-            continue
         res = evaluate(policy, runs=120, frames=400, mode="fast", **kwargs)
         h = Hasher()
         h.add(res.per_run_scores)
@@ -139,10 +133,9 @@ def fingerprints(quick=False) -> dict:
     h = Hasher()
     h.add(res.per_run_scores)
     out["exact mixed other2"] = h.hexdigest()
-    if net is not None:
-        h = Hasher()
-        h.add(evaluate(net, runs=4, mode="exact").per_run_scores)
-        out["exact net runs4"] = h.hexdigest()
+    h = Hasher()
+    h.add(evaluate(net, runs=4, mode="exact").per_run_scores)
+    out["exact net runs4"] = h.hexdigest()
     for cname, cfg in cfgs.items():
         road = ExactRoad(cfg)
         road.reset(5, np.random.default_rng(5).random(40))
@@ -209,12 +202,14 @@ def main(argv=None):
     parser.add_argument("--compare", metavar="JSON")
     args = parser.parse_args(argv)
     import coursekit
+
     print(f"package: {coursekit.__file__}", file=sys.stderr)
     now = fingerprints()
     if not args.compare:
         print(json.dumps(now, indent=1))
         return 0
-    base = json.load(open(args.compare))
+    with open(args.compare) as f:
+        base = json.load(f)
     keys = [k for k in base if not k.startswith("_")]
     bad = [k for k in keys if base[k] != now.get(k)]
     for k in keys:

@@ -194,17 +194,17 @@ class RoadMaps:
         pairs = self._top_pairs  # laid out (road, car, column): car order within each road
         pairs[:, :, 0] = cells[0]  # (whole numbers: the float -> int conversion is exact)
         pairs[:, :, 1] = cells[1]
-        tops, rows_2 = self._tops, self.codes
+        tops, pair_maxima = self._tops, self.codes
         np.copyto(tops, self._top_template)
-        tops, rows_2 = tops.reshape(-1), rows_2.reshape(-1)
+        tops, pair_maxima = tops.reshape(-1), pair_maxima.reshape(-1)
         # When two cars have the same top cell, numpy assigns in index order: the later car's
         # code stays, as its stamp would in the original.
         tops[pairs] = self._top_codes
         # Maximum over each cell and the 3 above it (a row is W flat cells): first over pairs
         # of rows (into the old map's array), then over pairs of those (back into ``tops``,
         # which becomes the map). The first 3 rows of the array are padding and stay OFF_MAP.
-        np.maximum(tops[W:], tops[:-W], out=rows_2[W:])
-        np.maximum(rows_2[3 * W:], rows_2[W:-2 * W], out=tops[3 * W:])
+        np.maximum(tops[W:], tops[:-W], out=pair_maxima[W:])
+        np.maximum(pair_maxima[3 * W:], pair_maxima[W:-2 * W], out=tops[3 * W:])
         self.codes, self._tops = self._tops, self.codes
         self._codes_flat = tops
         return self._safety_top(cells)
