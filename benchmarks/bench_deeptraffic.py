@@ -9,7 +9,8 @@ Run from the repository root::
 ``--baseline DIR`` times the speed part a second time, in a subprocess that imports the
 ``coursekit`` package found in DIR (for instance a copy of the code before an optimisation),
 and prints both and their ratios: on a shared, noisy machine ratios measured in one run say more
-than absolute times.
+than absolute times. ``--repeat N`` measures both N times, alternating, and keeps each one's
+best (the load changes from minute to minute; alternating exposes both copies to it alike).
 
 What it measures
 ----------------
@@ -111,11 +112,24 @@ def baseline_speeds(directory: str, quick: bool) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+def best_of(measurements: list[dict]) -> dict:
+    """Per measurement, the best of several: the highest frame rate, the least CPU time."""
+    out = {}
+    for key in measurements[0]:
+        if key.startswith("fps"):
+            out[key] = max((m[key] for m in measurements), key=lambda v: v[0])
+        else:
+            out[key] = min((m[key] for m in measurements), key=lambda v: v[2])
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, a smoke test")
     parser.add_argument("--baseline", metavar="DIR",
                         help="also time the coursekit package in DIR (before/after)")
+    parser.add_argument("--repeat", type=int, default=1, metavar="N",
+                        help="with --baseline: measure both N times, alternating; keep the best")
     parser.add_argument("--numpy-chains", action="store_true",
                         help="run the exact check on numpy's Simulation (the many-policy engine)")
     parser.add_argument("--speeds-json", action="store_true", help=argparse.SUPPRESS)
@@ -129,8 +143,15 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"DeepTraffic benchmark ({'quick' if quick else 'full'}), {os.cpu_count()} cores, "
           f"load average {load:.1f}")
-    before = baseline_speeds(args.baseline, quick) if args.baseline else None
-    now = speeds(quick)
+    before, now = [], []
+    for _ in range(max(1, args.repeat) if args.baseline else 1):
+        if args.baseline:
+            before.append(baseline_speeds(args.baseline, quick))
+        now.append(speeds(quick))
+    before = best_of(before) if before else None
+    now = best_of(now)
+    if args.repeat > 1 and args.baseline:
+        print(f"(best of {args.repeat} alternating measurements of each)")
 
     print("\nSimulation.frame, constant policy")
     print(f"{'roads':>6} {'road-frames/s (cpu)':>20} {'(wall)':>10}"
