@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import base64
 import copy
+import functools
+import hashlib
 import math
 import sys
 import traceback
@@ -39,7 +41,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "compare", "decode", "encode"]
+__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "cached_by_data", "compare",
+           "decode", "encode", "register_codec"]
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 
@@ -56,21 +59,37 @@ class EncodeError(TypeError):
 MAX_NUMBERS = 20_000_000
 
 
-def _net_types() -> dict[type, str]:
-    """The classes of trained nets that may cross as data, by identity (never by name)."""
-    from coursekit.deeptraffic.agent import Agent
-    from coursekit.driving.agents.common import Policy
+#: The domain types that may cross as plain data: ``type -> (marker, encode, decode)``, filled
+#: by :func:`register_codec` from the modules that define the types (this module knows none).
+_CODECS: dict[type, tuple[str, Callable, Callable]] = {}
+_DECODERS: dict[str, Callable] = {}
 
-    return {Agent: "__deeptraffic_agent__", Policy: "__driving_policy__"}
+
+def register_codec(cls: type, tag: str, encode: Callable, decode: Callable) -> None:
+    """Let values of exactly ``cls`` (checked by identity, never by name; subclasses are
+    refused) cross as plain data, as ``{"__<tag>__": encode(value)}``.
+
+    ``encode(value)`` returns JSON-able plain data (it may call this module's :func:`encode`
+    for arrays); ``decode(data)`` builds the value again from untrusted data, so it checks
+    sizes before it allocates. A trained net travels as its config and weights: data, never
+    code. The module that defines ``cls`` registers it when it is imported.
+    """
+    marker = f"__{tag}__"
+    if _DECODERS.get(marker, decode) is not decode or marker in _BUILTIN_MARKERS:
+        raise ValueError(f"the tag {tag!r} is taken")
+    _CODECS[cls] = (marker, encode, decode)
+    _DECODERS[marker] = decode
+
+
+_BUILTIN_MARKERS = ("__ndarray__", "__npint__", "__float__", "__tuple__", "__dict__")
 
 
 def encode(value: Any, _depth: int = 0) -> Any:
     """Turn a value into JSON-able plain data; refuse anything else with a clear message.
 
     Arrays travel as their raw bytes (base64), so a net of a million weights is a few MB.
+    Domain types cross as what their :func:`register_codec` codec makes of them.
     """
-    from coursekit.gridworld import GridWorld
-
     if _depth > 20:
         raise EncodeError("the value is nested too deeply")
     if value is None or isinstance(value, (bool, str)):
@@ -100,16 +119,31 @@ def encode(value: Any, _depth: int = 0) -> Any:
         if not all(isinstance(k, str) for k in value):
             raise EncodeError("a dict with non-string keys")
         return {"__dict__": {k: encode(v, _depth + 1) for k, v in value.items()}}
-    if type(value) is GridWorld:
-        return {"__gridworld__": {
-            "layout": value.layout, "step_reward": value.step_reward, "noise": value.noise,
-            "terminals": value.terminal_rewards, "exit_action": value.exit_action,
-        }}
-    marker = _net_types().get(type(value))
-    if marker is not None:
-        # a trained net travels as its config and weights: data, never code
-        return {marker: encode(type(value).to_data(value), _depth + 1)}
+    codec = _CODECS.get(type(value))
+    if codec is not None:
+        marker, to_data, _ = codec
+        return {marker: to_data(value)}
     raise EncodeError(f"a {type(value).__module__}.{type(value).__qualname__} object")
+
+
+def cached_by_data(fn: Callable) -> Callable:
+    """``fn(obj)``, computed once per distinct ``obj.to_data()`` (a trained net's settings and
+    the bytes of its weights, ``"state_dict"``): a judge that drives a net for minutes judges
+    the same net once, however many cases ask."""
+    results: dict[str, Any] = {}
+
+    @functools.wraps(fn)
+    def cached(obj):
+        data = obj.to_data()
+        digest = hashlib.sha256(repr({k: v for k, v in data.items()
+                                      if k != "state_dict"}).encode())
+        for value in data.get("state_dict", {}).values():
+            digest.update(np.ascontiguousarray(value).tobytes())
+        key = digest.hexdigest()
+        if key not in results:
+            results[key] = fn(obj)
+        return results[key]
+    return cached
 
 
 def _decode_array(data: dict) -> np.ndarray:
@@ -151,18 +185,9 @@ def decode(data: Any, _depth: int = 0) -> Any:
         return tuple(decode(v, _depth + 1) for v in data["__tuple__"])
     if "__dict__" in data:
         return {k: decode(v, _depth + 1) for k, v in data["__dict__"].items()}
-    if "__gridworld__" in data:
-        from coursekit.gridworld import GridWorld
-
-        return GridWorld(**data["__gridworld__"])
-    if "__deeptraffic_agent__" in data:
-        from coursekit.deeptraffic.agent import agent_from_data
-
-        return agent_from_data(decode(data["__deeptraffic_agent__"], _depth + 1))
-    if "__driving_policy__" in data:
-        from coursekit.driving.agents.common import policy_from_data
-
-        return policy_from_data(decode(data["__driving_policy__"], _depth + 1))
+    for marker, from_data in _DECODERS.items():
+        if marker in data:
+            return from_data(data[marker])
     raise ValueError(f"not plain data: {sorted(data)}")
 
 

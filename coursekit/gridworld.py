@@ -31,6 +31,7 @@ from typing import Mapping, Sequence
 import gymnasium as gym
 import numpy as np
 
+from coursekit import checking
 from coursekit.mdp import SuccessorTransitions, TabularMDP
 
 __all__ = [
@@ -247,6 +248,16 @@ class GridWorld(TabularMDP):
 # ----------------------------------------------------------------------------------------------
 # Presets
 # ----------------------------------------------------------------------------------------------
+def _gridworld_data(world: GridWorld) -> dict:
+    return {"layout": world.layout, "step_reward": world.step_reward, "noise": world.noise,
+            "terminals": world.terminal_rewards, "exit_action": world.exit_action}
+
+
+# A grid world crosses between a student's kernel and the grader as its layout and settings.
+checking.register_codec(GridWorld, "gridworld", _gridworld_data,
+                        lambda data: GridWorld(**data))
+
+
 def robot_in_a_room(step_reward: float = -0.04, noise: float = 0.2) -> GridWorld:
     """The 4x3 world of Russell & Norvig, AIMA 3rd ed., Figure 17.1 (the "robot in a room").
 

@@ -139,8 +139,11 @@ def _as_probability(epsilon):
 # ----------------------------------------------------------------------------------------------
 # Action selection
 # ----------------------------------------------------------------------------------------------
-def epsilon_greedy(q_values, epsilon, rng):
+def epsilon_greedy(q_values, epsilon, rng, *, ties="random", distribution=None):
     """Choose an action epsilon-greedily from the action values of one state (S&B section 2.2).
+
+    The one epsilon-greedy of the package: the tabular learners, the grid-world DQN, DeepTraffic's
+    brain and the driving DQN all call it.
 
     Parameters
     ----------
@@ -149,15 +152,26 @@ def epsilon_greedy(q_values, epsilon, rng):
     epsilon:
         Probability of exploring, in [0, 1] (a number, or shape (N,) for a batch).
     rng:
-        A ``np.random.Generator`` (three uniforms are drawn per row), or the three uniforms
-        ``(explore, random action, tie-break)`` in [0, 1) themselves, shape (3,) or (N, 3).
+        A ``np.random.Generator``, or the three uniforms ``(explore, random action, tie-break)``
+        in [0, 1) themselves, shape (3,) or (N, 3).
+    ties:
+        ``"random"`` (the default): a greedy action is the ``floor(u[2] * n)``-th (in index order)
+        of the n actions whose value equals the maximum, so ties are broken uniformly at random
+        and an all-zero initial Q gives a random walk, not "always action 0". ``"first"``: the
+        first of them, as ``argmax`` (ConvNetJS and the deep Q-learning codes); ``u[2]`` is
+        not used.
+    distribution:
+        With ``ties="first"`` and a Generator: the probabilities of the random action (default
+        uniform), as DeepTraffic's ``random_action_distribution``.
 
     With probability epsilon (``u[0] < epsilon``) the action is uniform over all A actions,
-    ``floor(u[1] * A)``; otherwise it is a greedy action, the ``floor(u[2] * n)``-th (in index
-    order) of the n actions whose value equals the maximum: ties are broken uniformly at random,
-    so an all-zero initial Q gives a random walk, not "always action 0". Overall the greedy
+    ``floor(u[1] * A)``; otherwise it is a greedy action. With ``ties="random"`` the greedy
     actions get probability ``(1 - epsilon) / n + epsilon / A`` each (see
     :func:`epsilon_greedy_probs`).
+
+    What a Generator draws: with ``ties="random"`` three uniforms per row; with ``ties="first"``
+    one uniform per row, then the N random actions at once (``rng.choice(A, N, p=distribution)``),
+    as the deep Q-learning trainers always have (their results depend on this order).
 
     Returns an ``int`` for one row, an int array of shape (N,) for a batch.
     """
@@ -165,7 +179,16 @@ def epsilon_greedy(q_values, epsilon, rng):
     if q.ndim not in (1, 2) or q.shape[-1] == 0:
         raise ValueError(f"q_values must be Q[state] of shape (A,) or a batch (N, A), "
                          f"got shape {q.shape}")
+    if ties not in ("random", "first"):
+        raise ValueError(f"ties must be 'random' or 'first', got {ties!r}")
     epsilon = _as_probability(epsilon)
+    if isinstance(rng, np.random.Generator) and ties == "first":
+        explore = rng.random(q.shape[:-1]) < epsilon
+        random_action = rng.choice(q.shape[-1], size=q.shape[:-1], p=distribution)
+        action = np.where(explore, random_action, q.argmax(axis=-1))
+        return int(action) if q.ndim == 1 else action
+    if distribution is not None:
+        raise ValueError("distribution needs ties='first' and a numpy Generator")
     if isinstance(rng, np.random.Generator):
         u = rng.random(q.shape[:-1] + (3,))
     else:
@@ -174,6 +197,9 @@ def epsilon_greedy(q_values, epsilon, rng):
             raise ValueError(f"rng must be a numpy Generator or uniforms of shape "
                              f"{q.shape[:-1] + (3,)} (explore, random action, tie-break), "
                              f"got shape {u.shape}")
+        if ties == "first":
+            u = u.copy()
+            u[..., 2] = 0.0  # the first of the ties
     if q.ndim == 1:
         return int(_choose(q, epsilon, u))
     return _choose(q.T, epsilon, u.T)
@@ -223,8 +249,13 @@ def td_target(reward, next_value, gamma, terminated=False):
     """The one-step TD target ``reward + gamma * next_value``, or just ``reward`` when the step
     ended the episode (S&B eq. 6.2; ``next_value`` is the estimate of the next state's value).
 
-    Works elementwise on arrays; returns a float for scalar arguments.
+    The one TD target of the package: the tabular updates, the grid-world DQN, DeepTraffic's
+    brain and the driving DQN and DDPG all call it. Works elementwise on numpy arrays (returns
+    a float for scalar arguments) and on torch tensors, for which ``terminated`` is 0/1 floats
+    (or False) and the target is ``reward + gamma * (1 - terminated) * next_value``.
     """
+    if hasattr(reward, "detach"):  # a torch tensor: stay in torch, same dtype, no copy to numpy
+        return reward + gamma * (1 - terminated) * next_value
     target = np.where(terminated, reward, reward + gamma * np.asarray(next_value))
     return target if target.ndim else float(target)
 

@@ -21,7 +21,6 @@ from coursekit.driving.agents import (
     critic_loss,
     dagger,
     dqn_loss,
-    epsilon_greedy,
     evaluate_policy,
     gaussian_log_prob,
     load_policy,
@@ -82,10 +81,12 @@ def test_dqn_loss_uses_the_taken_action_and_stops_at_the_road_edge():
 
 
 def test_epsilon_greedy_explores_at_the_given_rate():
+    from coursekit.tabular import epsilon_greedy  # the one the DQN driver calls
+
     rng = np.random.default_rng(0)
     q = np.tile([0.0, 0.0, 1.0, 0.0, 0.0], (4000, 1))
-    assert np.all(epsilon_greedy(q, 0.0, rng) == 2)
-    share = np.mean(epsilon_greedy(q, 0.5, rng) != 2)
+    assert np.all(epsilon_greedy(q, 0.0, rng, ties="first") == 2)
+    share = np.mean(epsilon_greedy(q, 0.5, rng, ties="first") != 2)
     assert share == pytest.approx(0.5 * 4 / 5, abs=0.03)
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from coursekit import checking
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
 from coursekit.threads import torch_threads
 
@@ -261,3 +262,8 @@ def agent_from_data(data: dict, config: TrainingConfig | None = None) -> Agent:
     net.load_state_dict({k: v.float() for k, v in state.items()})
     record = data.get("record") if isinstance(data.get("record"), dict) else {}
     return Agent(saved, net, record)
+
+
+# A trained net crosses between a student's kernel and the grader as its config and weights.
+checking.register_codec(Agent, "deeptraffic_agent", lambda agent: checking.encode(agent.to_data()),
+                        lambda data: agent_from_data(checking.decode(data)))

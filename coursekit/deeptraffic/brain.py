@@ -66,7 +66,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from coursekit import tabular
 from coursekit.deeptraffic.config import N_ACTIONS, DeepTrafficConfig
+from coursekit.tabular import epsilon_greedy
 
 __all__ = [
     "ACTIVATIONS",
@@ -352,17 +354,6 @@ def epsilon_schedule(age, config: TrainingConfig, learning: bool = True) -> floa
     return float(min(1.0, max(config.epsilon_min, 1.0 - (age - burnin) / (total - burnin))))
 
 
-def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator,
-                   distribution=None) -> np.ndarray:
-    """Per row: with probability epsilon a random action (uniform, or from ``distribution``),
-    else the greedy one (the first on ties, as ConvNetJS's argmax)."""
-    n = len(q_values)
-    greedy = np.argmax(q_values, axis=1)
-    explore = rng.random(n) < epsilon
-    random = rng.choice(N_ACTIONS, size=n, p=distribution)
-    return np.where(explore, random, greedy)
-
-
 def td_target(rewards: torch.Tensor, next_q: torch.Tensor, gamma: float,
               next_q_online: torch.Tensor | None = None) -> torch.Tensor:
     """Q-learning's target ``r + gamma * max_a' Q(s', a')`` (Sutton & Barto eq. 6.8).
@@ -375,7 +366,7 @@ def td_target(rewards: torch.Tensor, next_q: torch.Tensor, gamma: float,
         best = next_q.max(dim=1).values
     else:
         best = next_q.gather(1, next_q_online.argmax(dim=1, keepdim=True)).squeeze(1)
-    return rewards + gamma * best
+    return tabular.td_target(rewards, best, gamma)
 
 
 def td_loss(q: torch.Tensor, actions: torch.Tensor, targets: torch.Tensor,
@@ -522,8 +513,8 @@ class Brain:
         if self.forward_passes > self.T:
             x = net_input(states, self.past_states, self.past_actions)
             self.epsilon = epsilon_schedule(self.age, self.config, self.learning)
-            actions = epsilon_greedy(self.values(x), self.epsilon, self.rng,
-                                     self.config.random_action_distribution)
+            actions = epsilon_greedy(self.values(x), self.epsilon, self.rng, ties="first",
+                                     distribution=self.config.random_action_distribution)
         else:  # the window is not full yet: the original's "random" action here is always 0
             x = np.zeros((self.n, self.config.network_size), dtype=np.float32)
             actions = np.zeros(self.n, dtype=np.int64)

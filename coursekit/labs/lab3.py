@@ -12,11 +12,10 @@ then nearly 1 mph, see ``coursekit.deeptraffic.evaluate``).
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 
-from coursekit.checking import Case, Lab
+from coursekit import tabular
+from coursekit.checking import Case, Lab, cached_by_data
 from coursekit.deeptraffic.config import PASS_MARK  # 65 mph, the course's requirement
 
 lab = Lab("lab3_deeptraffic")
@@ -35,7 +34,7 @@ EVALUATION = {"runs": 500, "frames": 2000, "mode": "fast", "seed": 0}
 @lab.question("q1", name="td_target", points=2, forbid=FORBID, atol=1e-9,
               title="The Q-learning target for a batch (S&B eq. 6.8)")
 def q1(rewards, next_q, gamma):
-    return np.asarray(rewards) + gamma * np.max(next_q, axis=1)
+    return tabular.td_target(np.asarray(rewards), np.max(next_q, axis=1), gamma)
 
 
 @q1.public_cases
@@ -94,9 +93,8 @@ def _():
 @lab.question("q4", name="epsilon_greedy", points=2, forbid=FORBID,
               title="Epsilon-greedy over a batch of cars")
 def q4(q_values, epsilon, u_explore, u_action):
-    q_values = np.asarray(q_values)
-    random = np.floor(np.asarray(u_action) * q_values.shape[1]).astype(int)
-    return np.where(np.asarray(u_explore) < epsilon, random, np.argmax(q_values, axis=1))
+    uniforms = np.stack([u_explore, u_action, np.zeros(len(u_explore))], axis=1)
+    return tabular.epsilon_greedy(q_values, epsilon, uniforms, ties="first")
 
 
 @q4.public_cases
@@ -154,23 +152,21 @@ def _():
 
 
 # -- q7, q8: the trained net ---------------------------------------------------------------------
-_SCORES: dict[str, float] = {}
-
-
 def net_score(agent) -> float:
-    """The score of a trained net, evaluated as the grader does (cached by its weights)."""
-    from coursekit.deeptraffic import Agent, evaluate
+    """The score of a trained net, evaluated as the grader does (once per net)."""
+    from coursekit.deeptraffic import Agent
 
     if not isinstance(agent, Agent):
         raise TypeError(f"expected a trained net (the Agent that train() returns), got "
                         f"{type(agent).__name__}")
-    digest = hashlib.sha256(repr(agent.config.to_dict()).encode())
-    for value in agent.to_data()["state_dict"].values():
-        digest.update(np.ascontiguousarray(value).tobytes())
-    key = digest.hexdigest()
-    if key not in _SCORES:
-        _SCORES[key] = evaluate(agent, config=agent.config.game, **EVALUATION).score
-    return _SCORES[key]
+    return _score(agent)
+
+
+@cached_by_data
+def _score(agent) -> float:
+    from coursekit.deeptraffic import evaluate
+
+    return evaluate(agent, config=agent.config.game, **EVALUATION).score
 
 
 def _net_judge(agent, mark):

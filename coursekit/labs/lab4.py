@@ -25,11 +25,9 @@ cameras interleaved, no target network, a squared error instead of Huber, a miss
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 
-from coursekit.checking import Case, Lab, compare
+from coursekit.checking import Case, Lab, cached_by_data, compare
 
 lab = Lab("lab4_driving")
 check = lab.check
@@ -607,25 +605,21 @@ def _():
 
 
 # -- q7, q8: the trained policies ------------------------------------------------------------
-_LAPS: dict[str, np.ndarray] = {}
-
-
 def policy_laps(policy) -> np.ndarray:
-    """Laps (0 or 1) on the held-out tracks, driven as the grader does (cached by weights)."""
-    from coursekit.driving import heldout_tracks
-    from coursekit.driving.agents import Policy, evaluate_policy
+    """Laps (0 or 1) on the held-out tracks, driven as the grader does (once per policy)."""
+    from coursekit.driving.agents import Policy
 
     if not isinstance(policy, Policy):
         raise TypeError(f"expected a driving Policy, got {type(policy).__name__}")
-    digest = hashlib.sha256(repr({k: v for k, v in policy.to_data().items()
-                                  if k != "state_dict"}).encode())
-    for value in policy.to_data()["state_dict"].values():
-        digest.update(np.ascontiguousarray(value).tobytes())
-    key = digest.hexdigest()
-    if key not in _LAPS:
-        _LAPS[key] = evaluate_policy(policy, heldout_tracks(HELDOUT), max_laps=1,
-                                     max_steps=3000).laps
-    return _LAPS[key]
+    return _laps(policy)
+
+
+@cached_by_data
+def _laps(policy) -> np.ndarray:
+    from coursekit.driving import heldout_tracks
+    from coursekit.driving.agents import evaluate_policy
+
+    return evaluate_policy(policy, heldout_tracks(HELDOUT), max_laps=1, max_steps=3000).laps
 
 
 def _policy_judge(name, camera):

@@ -65,8 +65,8 @@ from coursekit.driving.agents.ddpg import (
     soft_update,
     train_ddpg,
 )
-from coursekit.driving.agents.dqn import STEERING, dqn_loss, dqn_update, epsilon_greedy, train_dqn
-from coursekit.driving.agents.networks import MLP, PilotNet, build_network
+from coursekit.driving.agents.dqn import STEERING, dqn_loss, dqn_update, train_dqn
+from coursekit.driving.agents.networks import MLP, PilotNet, build_network, make_net
 from coursekit.driving.agents.reinforce import (
     gaussian_log_prob,
     reinforce_loss,
@@ -78,9 +78,9 @@ __all__ = [
     "HEADS", "MLP", "STEERING", "Demonstrations", "Observer", "PilotNet", "Policy",
     "ReplayBuffer", "actor_loss", "aggregate", "build_network", "cloning_loss", "cloning_step",
     "collect_demonstrations", "critic_loss", "dagger", "ddpg_actor_update",
-    "ddpg_critic_update", "dqn_loss", "dqn_update", "epsilon_greedy",
+    "ddpg_critic_update", "dqn_loss", "dqn_update",
     "evaluate_policy", "gaussian_log_prob", "learner_rollouts", "load_policy",
-    "make_dataset", "plot_record", "policy_from_data", "reinforce_loss", "rewards_to_go",
+    "make_dataset", "make_net", "plot_record", "policy_from_data", "reinforce_loss", "rewards_to_go",
     "soft_update", "train_cloning", "train_ddpg", "train_dqn",
     "train_reinforce",
 ]

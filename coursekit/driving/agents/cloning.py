@@ -36,8 +36,9 @@ from coursekit.driving.agents.common import (
     Observer,
     Policy,
     Stopwatch,
-    gradient_step,
     check_positive,
+    finish_training,
+    gradient_step,
     torch_threads,
 )
 from coursekit.driving.agents.networks import PilotNet
@@ -182,13 +183,12 @@ def train_cloning(images, labels, policy: Policy | None = None, epochs: int = 5,
         for _ in tqdm(range(epochs), desc="cloning", disable=not progress):
             order, total = torch.randperm(len(x), generator=generator), 0.0
             for batch in order.split(batch_size):
+                # ALGO LOGIC: one least-squares step on a batch of (image, expert command)
                 total += float(step(policy.net, optimiser, x[batch], y[batch])) * len(batch)
             record["epoch"].append(len(record["epoch"]) + 1)
             record["loss"].append(total / len(x))
     record["seconds"] = record.get("seconds", 0.0) + clock()
-    if checkpoint is not None:
-        policy.save(checkpoint)
-    return policy
+    return finish_training(policy, checkpoint)
 
 
 def learner_rollouts(policy: Policy, tracks=None, steps: int = 200, n_cars: int = 16,
@@ -240,6 +240,4 @@ def dagger(dataset, iterations: int = 4, tracks=None, steps: int = 200, n_cars: 
         record["samples"].append(len(data[1]))
         record["learner_distance"].append(float(np.mean(episodes)) if episodes else
                                           float(steps * 0.5))
-    if checkpoint is not None:
-        policy.save(checkpoint)
-    return policy
+    return finish_training(policy, checkpoint)

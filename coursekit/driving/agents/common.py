@@ -37,12 +37,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from coursekit import checking
 from coursekit.driving.agents.networks import build_network, network_config
 from coursekit.driving.camera import make_observation
+from coursekit.driving.sim import DrivingSim
+from coursekit.driving.tracks import training_tracks
 from coursekit.threads import torch_threads
 
-__all__ = ["HEADS", "Observer", "Policy", "ReplayBuffer", "evaluate_policy", "gradient_step",
-           "load_policy", "plot_record", "policy_from_data", "torch_threads"]
+__all__ = ["HEADS", "Fleet", "Observer", "Policy", "ReplayBuffer", "TrainingLog",
+           "evaluate_policy", "finish_training", "gradient_step", "load_policy", "plot_record",
+           "policy_from_data", "torch_threads"]
 
 HEADS = ("linear", "tanh", "gaussian", "q")
 MAX_POLICY_WEIGHTS = 5_000_000  # PilotNet here has 80 thousand; refuse absurd nets unbuilt
@@ -67,6 +71,8 @@ class Observer:
             raise ValueError(f"frames must be a positive integer, got {spec['frames']!r}")
         self.sensor = make_observation(spec["mode"], **options)
         self.shape = tuple(self.sensor.space.shape)  # of one frame of one car
+        #: of one car's observation: (frames, *shape) when frames are stacked, else ``shape``
+        self.stacked_shape = (self.frames,) * (self.frames > 1) + self.shape
         self._stack = None
 
     def observe(self, sim) -> np.ndarray:
@@ -209,6 +215,11 @@ def policy_from_data(data: dict) -> Policy:
                   record=data.get("record") if isinstance(data.get("record"), dict) else None)
 
 
+# A trained policy crosses between a student's kernel and the grader as its config and weights.
+checking.register_codec(Policy, "driving_policy", lambda policy: checking.encode(policy.to_data()),
+                        lambda data: policy_from_data(checking.decode(data)))
+
+
 def load_policy(path) -> Policy:
     """A policy saved with ``policy.save(path)``: read as data only (``weights_only=True``:
     a file that holds anything else is refused, never run), then checked like any data."""
@@ -292,7 +303,83 @@ class ReplayBuffer:
         return self.size
 
 
-# --- training helpers ------------------------------------------------------------------------
+# --- training helpers: the plumbing every trainer shares ----------------------------------
+class Fleet:
+    """``n_cars`` cars of a :class:`~coursekit.driving.sim.DrivingSim` on ``tracks`` gathering
+    experience for an off-policy learner (DQN, DDPG).
+
+    ``obs`` holds every car's current observation. :meth:`step` drives all cars one step with
+    ``commands``, stores the transitions (obs, ``actions``, reward, next obs, terminal) in
+    ``buffer``, restarts the cars whose episode ended (left the road or ran ``episode_steps``)
+    and returns those episodes' distances (m). Draws from ``rng``: the starts of the
+    episodes.
+    """
+
+    def __init__(self, observer: Observer, buffer: ReplayBuffer, tracks, n_cars: int,
+                 episode_steps: int, rng: np.random.Generator):
+        self.observer, self.buffer, self.rng = observer, buffer, rng
+        self.sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars,
+                              max_steps=episode_steps)
+        self.sim.reset(seed=rng)
+        self.obs = observer.observe(self.sim)
+
+    def step(self, commands, actions) -> list:
+        sim = self.sim
+        reward, terminated, _ = sim.step(commands)
+        next_obs = self.observer.observe(sim)
+        self.buffer.add(self.obs, actions, reward, next_obs, terminated)
+        finished = []
+        if sim.done.any():
+            finished = sim.distance[sim.done].tolist()
+            cars = np.flatnonzero(sim.done)
+            sim.reset(seed=self.rng, cars=cars)
+            next_obs = self.observer.restart(sim, next_obs, cars)
+        self.obs = next_obs
+        return finished
+
+
+class TrainingLog:
+    """A trainer's learning curve: ``record`` holds ``"step"`` and one list per key of
+    ``keys``, a row every ``every`` steps, and the training time in ``"seconds"``.
+
+    ``add(key=value)`` collects values between rows (a number, or a list of them); a row holds
+    their mean (NaN when there was none). :meth:`end_of_step` writes a row when one is due, with
+    the values given to it as they are (e.g. the current epsilon).
+    """
+
+    def __init__(self, every: int, *keys: str):
+        self.every = every
+        self.record = {"step": [], **{k: [] for k in keys}, "seconds": 0.0}
+        self._since = {k: [] for k in keys}
+        self._clock = Stopwatch()
+
+    def add(self, **values) -> None:
+        for key, value in values.items():
+            self._since[key].extend(value if isinstance(value, list) else [float(value)])
+
+    def end_of_step(self, step: int, **now) -> None:
+        if (step + 1) % self.every:
+            return
+        self.record["step"].append(step + 1)
+        for key, values in self._since.items():
+            if key in now:
+                self.record[key].append(float(now[key]))
+            else:
+                self.record[key].append(float(np.mean(values)) if values else float("nan"))
+            values.clear()
+
+    def finish(self) -> dict:
+        self.record["seconds"] = self._clock()
+        return self.record
+
+
+def finish_training(policy: Policy, checkpoint=None) -> Policy:
+    """The trained ``policy``, saved first to ``checkpoint`` (a path) if one is given."""
+    if checkpoint is not None:
+        policy.save(checkpoint)
+    return policy
+
+
 class Stopwatch:
     """Seconds since it was made (wall time)."""
 

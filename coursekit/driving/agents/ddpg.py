@@ -25,17 +25,18 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from coursekit.driving.agents.common import (
+    Fleet,
     Observer,
     Policy,
     ReplayBuffer,
-    Stopwatch,
-    gradient_step,
+    TrainingLog,
     check_positive,
+    finish_training,
+    gradient_step,
     torch_threads,
 )
-from coursekit.driving.agents.dqn import make_net
-from coursekit.driving.sim import DrivingSim
-from coursekit.driving.tracks import training_tracks
+from coursekit.driving.agents.networks import make_net
+from coursekit.tabular import td_target
 
 __all__ = ["actor_loss", "critic_loss", "ddpg_actor_update", "ddpg_critic_update", "soft_update",
            "train_ddpg"]
@@ -46,7 +47,7 @@ def critic_loss(critic, target_critic, target_actor, batch, gamma: float) -> tor
     s, a, r, s2, terminal = batch
     with torch.no_grad():
         a2 = torch.tanh(target_actor(s2))
-        y = r + gamma * (1 - terminal) * target_critic(torch.cat([s2.flatten(1), a2], 1))[:, 0]
+        y = td_target(r, target_critic(torch.cat([s2.flatten(1), a2], 1))[:, 0], gamma, terminal)
     return F.mse_loss(critic(torch.cat([s.flatten(1), a], 1))[:, 0], y)
 
 
@@ -88,7 +89,7 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
                critic_update=ddpg_critic_update, actor_update=ddpg_actor_update) -> Policy:
     """Train a DDPG driver for ``steps`` loop steps of ``n_cars`` cars (one update of critic,
     actor and targets per step). network: PilotNet settings for the actor of a camera
-    observation (see :func:`.dqn.make_net`; the critic of an image is an MLP of its pixels
+    observation (see :func:`.networks.make_net`; the critic of an image is an MLP of its pixels
     and the command). critic_update, actor_update: :func:`ddpg_critic_update` and
     :func:`ddpg_actor_update` (or yours). Returns the actor as a Policy ("tanh" head); its record:
     per ``log_every`` steps the losses and the mean distance of the episodes that ended."""
@@ -101,27 +102,19 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=actor_lr)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=critic_lr)
-    buffer = ReplayBuffer(buffer_size, (observer.frames,) * (observer.frames > 1)
-                          + observer.shape, action_shape=(1,), action_dtype=np.float32)
-    sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=episode_steps)
-    sim.reset(seed=rng)
-    obs = observer.observe(sim)
-    record = {"step": [], "critic_loss": [], "actor_loss": [], "distance": [], "seconds": 0.0}
-    losses, finished, clock = [], [], Stopwatch()
+    buffer = ReplayBuffer(buffer_size, observer.stacked_shape, action_shape=(1,),
+                          action_dtype=np.float32)
+    fleet = Fleet(observer, buffer, tracks, n_cars, episode_steps, rng)
+    log = TrainingLog(log_every, "critic_loss", "actor_loss", "distance")
     with torch_threads(1):
         for step in tqdm(range(steps), desc="DDPG", disable=not progress):
+            # ALGO LOGIC: act with the actor's command plus Gaussian exploration noise
             with torch.no_grad():
-                a = torch.tanh(actor(torch.as_tensor(obs)))[:, 0].numpy()
+                a = torch.tanh(actor(torch.as_tensor(fleet.obs)))[:, 0].numpy()
             a = np.clip(a + noise * rng.standard_normal(n_cars), -1, 1).astype(np.float32)
-            reward, terminated, _ = sim.step(a)
-            next_obs = observer.observe(sim)
-            buffer.add(obs, a[:, None], reward, next_obs, terminated)
-            if sim.done.any():
-                finished.extend(sim.distance[sim.done].tolist())
-                cars = np.flatnonzero(sim.done)
-                sim.reset(seed=rng, cars=cars)
-                next_obs = observer.restart(sim, next_obs, cars)
-            obs = next_obs
+            # one step of every car; (s, a, r, s', terminal) into the replay buffer
+            log.add(distance=fleet.step(a, a[:, None]))
+            # ALGO LOGIC: critic, then actor, on one replayed batch; soft target updates
             if step >= learn_start:
                 batch = buffer.sample(batch_size, rng)
                 c_loss = critic_update(critic, target_critic, target_actor, critic_opt, batch,
@@ -129,16 +122,6 @@ def train_ddpg(steps: int = 4000, n_cars: int = 16, observation=None, hidden=(64
                 a_loss = actor_update(actor, critic, actor_opt, batch[0])
                 soft_update(target_actor, actor, tau)
                 soft_update(target_critic, critic, tau)
-                losses.append((float(c_loss), float(a_loss)))
-            if (step + 1) % log_every == 0:
-                c, a_ = np.mean(losses, axis=0) if losses else (np.nan, np.nan)
-                record["step"].append(step + 1)
-                record["critic_loss"].append(float(c))
-                record["actor_loss"].append(float(a_))
-                record["distance"].append(float(np.mean(finished)) if finished else float("nan"))
-                losses, finished = [], []
-    record["seconds"] = clock()
-    policy = Policy(actor, "tanh", observer.spec, record=record)
-    if checkpoint is not None:
-        policy.save(checkpoint)
-    return policy
+                log.add(critic_loss=c_loss, actor_loss=a_loss)
+            log.end_of_step(step)
+    return finish_training(Policy(actor, "tanh", observer.spec, record=log.finish()), checkpoint)

@@ -29,55 +29,30 @@ import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 from coursekit.driving.agents.common import (
+    Fleet,
     Observer,
     Policy,
     ReplayBuffer,
-    Stopwatch,
-    gradient_step,
+    TrainingLog,
     check_positive,
+    finish_training,
+    gradient_step,
     torch_threads,
 )
-from coursekit.driving.agents.networks import MLP, PilotNet
-from coursekit.driving.sim import DrivingSim
-from coursekit.driving.tracks import training_tracks
+from coursekit.driving.agents.networks import make_net
 from coursekit.schedules import Linear, as_schedule
+from coursekit.tabular import epsilon_greedy, td_target
 
-__all__ = ["STATE_SCALE", "STEERING", "dqn_loss", "dqn_update", "epsilon_greedy", "make_net",
-           "train_dqn"]
+__all__ = ["STEERING", "dqn_loss", "dqn_update", "train_dqn"]
 
 STEERING = (-0.7, -0.3, 0.0, 0.3, 0.7)
-#: input scaling of the state observation: lateral offset (m), heading error (rad), curvatures
-STATE_SCALE = [0.3, 2.0, 10.0, 10.0, 10.0, 10.0]
-
-
-def make_net(observer: Observer, outputs: int, hidden=(64, 64), extra_inputs: int = 0,
-             network: dict | None = None):
-    """A PilotNet for camera images, else an MLP (state observations scaled by STATE_SCALE,
-    rays by 1/30) with ``extra_inputs`` more inputs of scale 1 (a critic's action).
-    network: optional PilotNet settings for a camera (``channels``, ``hidden``), e.g.
-    ``{"channels": [8, 16, 16, 16], "hidden": [64]}`` for a thinner, faster CNN."""
-    spec = observer.spec
-    if spec["mode"] == "camera" and extra_inputs == 0:
-        h, w = observer.shape
-        return PilotNet(height=h, width=w, frames=observer.frames, outputs=outputs,
-                        **(network or {}))
-    d = int(np.prod(observer.shape)) * observer.frames
-    if spec["mode"] == "state" and observer.shape == (6,):
-        scale = STATE_SCALE * observer.frames
-    elif spec["mode"] == "rays":
-        scale = [1 / 30] * d
-    else:
-        scale = [1 / 255] * d
-    return MLP(d + extra_inputs, outputs, hidden, scale + [1.0] * extra_inputs)
-
-
 def dqn_loss(q, actions, rewards, next_q_target, terminal, gamma: float) -> torch.Tensor:
     """Huber loss between Q(s, a) and y = r + gamma (1 - terminal) max_a' Q_target(s', a').
 
     q, next_q_target: (B, n_actions); actions: (B,) int64; rewards, terminal: (B,) floats.
     """
     with torch.no_grad():
-        target = rewards + gamma * (1 - terminal) * next_q_target.max(dim=1).values
+        target = td_target(rewards, next_q_target.max(dim=1).values, gamma, terminal)
     taken = q.gather(1, actions[:, None]).squeeze(1)
     return F.smooth_l1_loss(taken, target)
 
@@ -96,14 +71,6 @@ def dqn_update(q_net, target_net, optimiser, batch, gamma: float) -> float:
     return gradient_step(optimiser, dqn_loss(q_net(s), a, r, next_q, terminal, gamma))
 
 
-def epsilon_greedy(q_values: np.ndarray, epsilon: float, rng: np.random.Generator) -> np.ndarray:
-    """Per row of q_values (N, n_actions): a random action with probability epsilon, else the
-    best one."""
-    n, k = q_values.shape
-    explore = rng.random(n) < epsilon
-    return np.where(explore, rng.integers(0, k, size=n), q_values.argmax(axis=1))
-
-
 def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STEERING,
               hidden=(64, 64), gamma: float = 0.98, lr: float = 1e-3, batch_size: int = 128,
               buffer_size: int = 100_000, learn_start: int = 200, target_every: int = 250,
@@ -112,7 +79,8 @@ def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STE
               network: dict | None = None, update=dqn_update) -> Policy:
     """Train a DQN driver for ``steps`` loop steps of ``n_cars`` cars (see the module
     docstring); epsilon: a schedule of the step (default Linear(1, 0.05) over the first
-    half). network: PilotNet settings for a camera observation (see :func:`make_net`).
+    half). network: PilotNet settings for a camera observation (see
+    :func:`.networks.make_net`).
     update: ``update(q_net, target_net, optimiser, batch, gamma) -> loss``
     (:func:`dqn_update`, or yours).
     Returns the greedy Policy ("q" head); its record: per ``log_every`` steps the
@@ -126,40 +94,22 @@ def train_dqn(steps: int = 6000, n_cars: int = 16, observation=None, actions=STE
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     epsilon = as_schedule(epsilon) if epsilon is not None else Linear(1.0, 0.05, steps // 2)
     obs_dtype = np.uint8 if observer.spec["mode"] in ("camera", "topdown") else np.float32
-    buffer = ReplayBuffer(buffer_size, (observer.frames,) * (observer.frames > 1)
-                          + observer.shape, obs_dtype)
-    sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=episode_steps)
-    sim.reset(seed=rng)
-    obs = observer.observe(sim)
-    record = {"step": [], "loss": [], "epsilon": [], "distance": [], "seconds": 0.0}
-    losses, finished, clock = [], [], Stopwatch()
+    buffer = ReplayBuffer(buffer_size, observer.stacked_shape, obs_dtype)
+    fleet = Fleet(observer, buffer, tracks, n_cars, episode_steps, rng)
+    log = TrainingLog(log_every, "loss", "epsilon", "distance")
     with torch_threads(1):
         for step in tqdm(range(steps), desc="DQN", disable=not progress):
+            # ALGO LOGIC: act epsilon-greedily on Q(s, .; w), every car at once
             with torch.no_grad():
-                q = net(torch.as_tensor(obs)).numpy()
-            a = epsilon_greedy(q, epsilon(step), rng)
-            reward, terminated, _ = sim.step(np.asarray(actions)[a])
-            next_obs = observer.observe(sim)
-            buffer.add(obs, a, reward, next_obs, terminated)
-            if sim.done.any():
-                finished.extend(sim.distance[sim.done].tolist())
-                cars = np.flatnonzero(sim.done)
-                sim.reset(seed=rng, cars=cars)
-                next_obs = observer.restart(sim, next_obs, cars)
-            obs = next_obs
+                q = net(torch.as_tensor(fleet.obs)).numpy()
+            a = epsilon_greedy(q, epsilon(step), rng, ties="first")
+            # one step of every car; (s, a, r, s', terminal) into the replay buffer
+            log.add(distance=fleet.step(np.asarray(actions)[a], a))
+            # ALGO LOGIC: one update on a replayed batch, the target network refreshed
             if step >= learn_start:
                 loss = update(net, target_net, optimiser, buffer.sample(batch_size, rng), gamma)
-                losses.append(float(loss))
+                log.add(loss=loss)
                 if (step - learn_start) % target_every == 0:
                     target_net.load_state_dict(net.state_dict())
-            if (step + 1) % log_every == 0:
-                record["step"].append(step + 1)
-                record["loss"].append(float(np.mean(losses)) if losses else float("nan"))
-                record["epsilon"].append(float(epsilon(step)))
-                record["distance"].append(float(np.mean(finished)) if finished else float("nan"))
-                losses, finished = [], []
-    record["seconds"] = clock()
-    policy = Policy(net, "q", observer.spec, actions, record)
-    if checkpoint is not None:
-        policy.save(checkpoint)
-    return policy
+            log.end_of_step(step, epsilon=epsilon(step))
+    return finish_training(Policy(net, "q", observer.spec, actions, log.finish()), checkpoint)

@@ -34,12 +34,13 @@ outputs (B, outputs).
 
 from __future__ import annotations
 
+import math
 from itertools import pairwise
 
 import torch
 from torch import nn
 
-__all__ = ["MLP", "PilotNet", "build_network", "network_config"]
+__all__ = ["MLP", "STATE_SCALE", "PilotNet", "build_network", "make_net", "network_config"]
 
 
 MAX_UNITS = 1024  # per layer: a network config (e.g. from a submission) cannot ask for more
@@ -158,3 +159,30 @@ def network_config(net: nn.Module) -> dict:
     if not isinstance(net, (PilotNet, MLP)):
         raise TypeError(f"expected a PilotNet or an MLP, got {type(net).__name__}")
     return {k: list(v) if isinstance(v, list) else v for k, v in net.config.items()}
+
+
+#: input scaling of the state observation: lateral offset (m), heading error (rad), curvatures
+STATE_SCALE = [0.3, 2.0, 10.0, 10.0, 10.0, 10.0]
+
+
+def make_net(observer, outputs: int, hidden=(64, 64), extra_inputs: int = 0,
+             network: dict | None = None):
+    """The network of a learner that sees ``observer``'s observations (an
+    :class:`~.common.Observer`, read for its ``spec``, ``shape`` and ``frames``): a PilotNet
+    for camera images, else an MLP (state observations scaled by STATE_SCALE, rays by 1/30)
+    with ``extra_inputs`` more inputs of scale 1 (a critic's action).
+    network: optional PilotNet settings for a camera (``channels``, ``hidden``), e.g.
+    ``{"channels": [8, 16, 16, 16], "hidden": [64]}`` for a thinner, faster CNN."""
+    spec = observer.spec
+    if spec["mode"] == "camera" and extra_inputs == 0:
+        h, w = observer.shape
+        return PilotNet(height=h, width=w, frames=observer.frames, outputs=outputs,
+                        **(network or {}))
+    d = math.prod(observer.shape) * observer.frames
+    if spec["mode"] == "state" and observer.shape == (6,):
+        scale = STATE_SCALE * observer.frames
+    elif spec["mode"] == "rays":
+        scale = [1 / 30] * d
+    else:
+        scale = [1 / 255] * d
+    return MLP(d + extra_inputs, outputs, hidden, scale + [1.0] * extra_inputs)

@@ -27,11 +27,12 @@ from coursekit.driving.agents.common import (
     LOG_STD_RANGE,
     Observer,
     Policy,
-    Stopwatch,
+    TrainingLog,
     check_positive,
+    finish_training,
     torch_threads,
 )
-from coursekit.driving.agents.dqn import make_net
+from coursekit.driving.agents.networks import make_net
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 
@@ -79,7 +80,7 @@ def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
                     loss=reinforce_loss) -> Policy:
     """Train a Gaussian policy with REINFORCE (see the module docstring) for ``iterations``
     updates of ``n_cars`` x ``horizon`` steps. network: PilotNet settings for a camera
-    observation (see :func:`.dqn.make_net`). loss: ``loss(log_prob, rewards, mask, gamma)``
+    observation (see :func:`.networks.make_net`). loss: ``loss(log_prob, rewards, mask, gamma)``
     (:func:`reinforce_loss`, or yours). Returns the Policy ("gaussian" head; it drives the
     mean); its record: per iteration the loss, the mean distance and the mean sigma."""
     check_positive(iterations=iterations, n_cars=n_cars, horizon=horizon, lr=lr)
@@ -92,11 +93,11 @@ def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
         net_out.bias[1] = -1.0  # start with sigma = exp(-1), about 0.37
     optimiser = torch.optim.Adam(net.parameters(), lr=lr)
     sim = DrivingSim(tracks or training_tracks(16), n_cars=n_cars, max_steps=horizon)
-    record = {"step": [], "loss": [], "distance": [], "sigma": [], "seconds": 0.0}
-    clock = Stopwatch()
+    log = TrainingLog(1, "loss", "distance", "sigma")
     with torch_threads(1):
         for it in tqdm(range(iterations), desc="REINFORCE", disable=not progress):
-            sim.reset(seed=rng)  # 1. drive, sampling from the policy
+            # ALGO LOGIC 1. drive: every car samples z ~ N(mu, sigma) and steers tanh(z)
+            sim.reset(seed=rng)
             obs, zs, rewards, mask = [], [], [], []
             while not sim.done.all():
                 o = observer.observe(sim)
@@ -110,20 +111,17 @@ def train_reinforce(iterations: int = 150, n_cars: int = 32, horizon: int = 200,
                 zs.append(z)
                 rewards.append(torch.as_tensor(reward, dtype=torch.float32))
             rewards, mask = torch.stack(rewards), torch.stack(mask)
+            # ALGO LOGIC 2.-4. log pi(z_t | s_t), now with gradients; rewards-to-go, baseline, loss
             out = net(torch.as_tensor(np.stack(obs)).flatten(0, 1)).view(len(obs), n_cars, 2)
             log_prob = gaussian_log_prob(torch.stack(zs), out[..., 0],
                                          out[..., 1].clamp(*LOG_STD_RANGE))
-            objective = loss(log_prob, rewards, mask, gamma)  # 2. reward-to-go, 3, 4.
+            objective = loss(log_prob, rewards, mask, gamma)
+            # ALGO LOGIC 4. one Adam step, the gradient's norm clipped
             optimiser.zero_grad()
             objective.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
             optimiser.step()
-            record["step"].append(it + 1)
-            record["loss"].append(objective.item())
-            record["distance"].append(float(sim.distance.mean()))
-            record["sigma"].append(float(out[..., 1].detach().clamp(*LOG_STD_RANGE).exp()[mask].mean()))
-    record["seconds"] = clock()
-    policy = Policy(net, "gaussian", observer.spec, record=record)
-    if checkpoint is not None:
-        policy.save(checkpoint)
-    return policy
+            sigma = out[..., 1].detach().clamp(*LOG_STD_RANGE).exp()[mask].mean()
+            log.end_of_step(it, loss=objective.item(), distance=sim.distance.mean(), sigma=sigma)
+    policy = Policy(net, "gaussian", observer.spec, record=log.finish())
+    return finish_training(policy, checkpoint)
