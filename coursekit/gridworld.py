@@ -36,7 +36,7 @@ from coursekit.mdp import SuccessorTransitions, TabularMDP
 
 __all__ = [
     "ACTIONS", "ARROWS", "UP", "RIGHT", "DOWN", "LEFT",
-    "GridWorld", "GridWorldEnv",
+    "GridWorld", "GridWorldEnv", "follow_policy",
     "random_gridworld", "robot_in_a_room", "bridge_grid", "discount_grid", "cliff_grid", "cliff_walking", "frozen_lake",
     "dyna_maze",
 ]
@@ -248,6 +248,24 @@ class GridWorld(TabularMDP):
 # ----------------------------------------------------------------------------------------------
 # Presets
 # ----------------------------------------------------------------------------------------------
+def follow_policy(world: GridWorld, policy, max_steps: int = 100):
+    """The cells visited from the start when every move goes where ``policy`` intends (no
+    slips: walls block, the cliff sends back to the start), up to ``max_steps`` moves.
+
+    Returns ``(cells, end)``: the (row, col) cells from the start on, and the character of the
+    terminal the walk ends in (``"G"``, an exit such as ``"a"``), or ``None`` if it is still
+    walking after ``max_steps`` moves.
+    """
+    moves = world.transitions_factored.moves  # (S, 4): the intended successor of each action
+    s, cells = world.start, [world.cell(world.start)]
+    for _ in range(max_steps):
+        if world.terminal[s]:
+            return cells, world.char(s)
+        s = int(moves[s, policy[s]])
+        cells.append(world.cell(s))
+    return cells, (world.char(s) if world.terminal[s] else None)
+
+
 def _gridworld_data(world: GridWorld) -> dict:
     return {"layout": world.layout, "step_reward": world.step_reward, "noise": world.noise,
             "terminals": world.terminal_rewards, "exit_action": world.exit_action}

@@ -57,12 +57,12 @@ VALIDATION_SEED = 10**6  # validation roads are seeded 10**6 + k: never the eval
 def validate(agent, runs: int = 50, frames: int = 2000) -> float:
     """The evaluation's score (median run, mph) on ``runs`` roads of its own, seeded
     ``VALIDATION_SEED + 1 ..``: a check during training that never sees the evaluation roads."""
-    from coursekit.deeptraffic.evaluate import score_of_runs
+    from coursekit.deeptraffic.evaluate import LOAD_DRAWS, score_of_runs
     from coursekit.deeptraffic.sim import Simulation
 
     sim = Simulation(runs, agent.config.game)
     sim.reset(VALIDATION_SEED + np.arange(1, runs + 1),
-              np.random.default_rng(VALIDATION_SEED).random((runs, 40)))
+              np.random.default_rng(VALIDATION_SEED).random((runs, LOAD_DRAWS)))
     agent.reset()
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(frames):

@@ -11,7 +11,12 @@ import numpy as np
 from coursekit import mdp
 from coursekit.checking import Case, Lab, compare
 from coursekit.gridworld import (
-    _DELTAS, bridge_grid, discount_grid, frozen_lake, random_gridworld, robot_in_a_room,
+    bridge_grid,
+    discount_grid,
+    follow_policy,
+    frozen_lake,
+    random_gridworld,
+    robot_in_a_room,
 )
 
 lab = Lab("lab1_mdp")
@@ -180,23 +185,6 @@ class SweepLimit(list):
                 f"value_iteration stops after a few hundred: check that yours passes gamma to "
                 f"q_from_values and stops once the largest change is below tol")
         super().append(V)
-
-
-def follow_policy(world, policy, max_steps: int = 100):
-    """The cells visited from the start when every move goes where the policy intends (no slips).
-
-    Returns ``(path, end)`` where ``end`` is the terminal character reached, or ``None`` if the
-    agent is still walking after ``max_steps`` moves.
-    """
-    s, path = world.start, [world.cell(world.start)]
-    for _ in range(max_steps):
-        if world.terminal[s]:
-            return path, world.char(s)
-        row, col = np.add(world.cell(s), _DELTAS[policy[s]])
-        if 0 <= row < world.shape[0] and 0 <= col < world.shape[1] and not world.walls[row, col]:
-            s = world.state_index(int(row), int(col))
-        path.append(world.cell(s))
-    return path, None
 
 
 def _parameters(answer, names):

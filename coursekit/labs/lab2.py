@@ -17,7 +17,7 @@ import numpy as np
 
 from coursekit import mdp, tabular
 from coursekit.checking import Case, Lab, compare
-from coursekit.gridworld import RIGHT, GridWorld, cliff_walking, robot_in_a_room
+from coursekit.gridworld import RIGHT, GridWorld, cliff_walking, follow_policy, robot_in_a_room
 
 lab = Lab("lab2_q_learning")
 check = lab.check
@@ -382,17 +382,10 @@ def cliff_results():
 
 
 def greedy_path(world, policy, max_steps: int = 100):
-    """The cells visited from the start when following ``policy`` in a *deterministic* world,
-    and whether the episode ended (``(cells, ended)``)."""
-    sim = tabular.MDPSimulator(world)
-    s, cells = world.start, [world.cell(world.start)]
-    for _ in range(max_steps):
-        s2, _, terminated = sim.step(s, int(policy[s]), 0.5)
-        s = int(s2)
-        cells.append(world.cell(s))
-        if terminated:
-            return cells, True
-    return cells, False
+    """``(cells, ended)``: :func:`coursekit.gridworld.follow_policy`'s walk, and whether it
+    reached a terminal (the students' notebooks call it by this name)."""
+    cells, end = follow_policy(world, policy, max_steps)
+    return cells, end is not None
 
 
 def cliff_path_kind(world, policy) -> str:

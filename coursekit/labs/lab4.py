@@ -230,6 +230,12 @@ def _judge_update(case, expected, got, atol=1e-5):
     return None
 
 
+def _variants(mistake, messages: dict) -> list:
+    """``diagnose``'s list for the wrong variants ``mistake(key)``, one per key of
+    ``messages`` (what the failure message says about it)."""
+    return [(mistake(key), message) for key, message in messages.items()]
+
+
 def _update_question(qid, name, points, reference, title, diagnoses, harness=None):
     q = lab.question(qid, name=name, points=points, forbid=FORBID, atol=1e-5, title=title,
                      harness=harness or run_update_case)(reference)
@@ -355,17 +361,18 @@ def _dqn_mistake(mistake: str):
 
 
 _update_question("q4", "dqn_update", 3, _dqn_reference,
-                 "The DQN update: TD target with a target network, Huber loss", [
-                     (_dqn_mistake("q_net target"), "the targets come from q_net: compute "
-                      "max_a' Q(s', a') with target_net"),
-                     (_dqn_mistake("mse"), "a squared error: DQN's loss is the Huber "
-                      "loss (F.smooth_l1_loss), linear for errors above 1"),
-                     (_dqn_mistake("no terminal"), "the targets bootstrap after the car left "
-                      "the road: multiply the next value by (1 - terminal)"),
-                     (_dqn_mistake("taken"), "the target uses Q(s', a) of the action "
-                      "taken: it is the max over the next actions"),
-                     (_dqn_mistake("no zero_grad"), NO_ZERO_GRAD),
-                 ])
+                 "The DQN update: TD target with a target network, Huber loss",
+                 _variants(_dqn_mistake, {
+                     "q_net target": "the targets come from q_net: compute max_a' Q(s', a') "
+                                     "with target_net",
+                     "mse": "a squared error: DQN's loss is the Huber loss (F.smooth_l1_loss), "
+                            "linear for errors above 1",
+                     "no terminal": "the targets bootstrap after the car left the road: "
+                                    "multiply the next value by (1 - terminal)",
+                     "taken": "the target uses Q(s', a) of the action taken: it is the max "
+                              "over the next actions",
+                     "no zero_grad": NO_ZERO_GRAD,
+                 }))
 
 
 def dqn_problem(rng, batch: int, inputs: int = 3, actions: int = 5, terminal: float = 0.3,
@@ -458,16 +465,15 @@ def _judge_reinforce(case, expected, got):
     return f"the gradient with respect to log_prob: {message}" if message else None
 
 
-diagnose(_q5, [
-    (_reinforce_mistake("whole return"), "every step is weighted by the whole episode's return: "
-     "use the reward-to-go G_t, the rewards from step t on"),
-    (_reinforce_mistake("no baseline"), "no baseline: subtract b_t, the mean of G_t over the "
-     "cars still driving at step t"),
-    (_reinforce_mistake("not normalised"), "the advantages are not divided by their root mean "
-     "square"),
-    (_reinforce_mistake("unmasked"), "the steps after a car left the road count: use the "
-     "mask (in the returns, the baseline, the normalisation and the mean)"),
-], _judge_reinforce)
+diagnose(_q5, _variants(_reinforce_mistake, {
+    "whole return": "every step is weighted by the whole episode's return: use the "
+                    "reward-to-go G_t, the rewards from step t on",
+    "no baseline": "no baseline: subtract b_t, the mean of G_t over the cars still driving "
+                   "at step t",
+    "not normalised": "the advantages are not divided by their root mean square",
+    "unmasked": "the steps after a car left the road count: use the mask (in the returns, "
+                "the baseline, the normalisation and the mean)",
+}), _judge_reinforce)
 
 
 def reinforce_problem(rng, steps: int, cars: int, gamma=None, all_driving=False):
@@ -543,24 +549,24 @@ def _actor_mistake(mistake: str):
     return update
 
 
-_update_question("q6a", "ddpg_critic_update", 2, _critic_reference,
-                 "The DDPG critic update", [
-                     (_critic_mistake("no tanh"), "the target actor's raw output was used as "
-                      "the next command: the command is tanh(target_actor(s'))"),
-                     (_critic_mistake("no targets"), "the target comes from the critic "
-                      "being trained: use target_critic (and target_actor)"),
-                     (_critic_mistake("no terminal"), "the targets bootstrap after the car "
-                      "left the road: multiply by (1 - terminal)"),
-                     (_critic_mistake("no zero_grad"), NO_ZERO_GRAD),
-                 ])
-_update_question("q6b", "ddpg_actor_update", 2, _actor_reference,
-                 "The DDPG actor update", [
-                     (_actor_mistake("no tanh"), "the critic was given the actor's raw output: "
-                      "the command is tanh(actor(s))"),
-                     (_actor_mistake("descends"), "the actor descends the critic: minimise "
-                      "-mean Q(s, tanh(actor(s)))"),
-                     (_actor_mistake("no zero_grad"), NO_ZERO_GRAD),
-                 ])
+_update_question("q6a", "ddpg_critic_update", 2, _critic_reference, "The DDPG critic update",
+                 _variants(_critic_mistake, {
+                     "no tanh": "the target actor's raw output was used as the next command: "
+                                "the command is tanh(target_actor(s'))",
+                     "no targets": "the target comes from the critic being trained: use "
+                                   "target_critic (and target_actor)",
+                     "no terminal": "the targets bootstrap after the car left the road: "
+                                    "multiply by (1 - terminal)",
+                     "no zero_grad": NO_ZERO_GRAD,
+                 }))
+_update_question("q6b", "ddpg_actor_update", 2, _actor_reference, "The DDPG actor update",
+                 _variants(_actor_mistake, {
+                     "no tanh": "the critic was given the actor's raw output: the command is "
+                                "tanh(actor(s))",
+                     "descends": "the actor descends the critic: minimise "
+                                 "-mean Q(s, tanh(actor(s)))",
+                     "no zero_grad": NO_ZERO_GRAD,
+                 }))
 
 
 def ddpg_problem(rng, batch: int, inputs: int = 3, part="critic", terminal: float = 0.3):
