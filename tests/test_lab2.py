@@ -8,10 +8,11 @@ from pathlib import Path
 import nbformat
 import numpy as np
 import pytest
+from labharness import assert_passes_every_case, failing_cases, lab_cases
 
 from coursekit import tabular
 from coursekit.checking import decode, encode
-from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.grading import GradeOptions, grade
 from coursekit.gridworld import GridWorldEnv, robot_in_a_room
 from coursekit.labs.lab2 import (
     HAND_EXAMPLE,
@@ -30,9 +31,7 @@ SOLUTION = ROOT / "solutions" / "lab2_q_learning.ipynb"
 @pytest.fixture(scope="module")
 def all_cases():
     """Public and hidden cases of every question (hidden ones from the solution's hidden cell)."""
-    _, graded_lab = load_lab(str(SOLUTION))
-    rng = np.random.default_rng(2024)
-    return {qid: q.cases(rng) for qid, q in graded_lab.questions.items()}
+    return lab_cases(SOLUTION, 2024)
 
 
 # Student-style answers, written independently of coursekit.tabular.
@@ -64,44 +63,81 @@ def replay(n_states, n_actions, experience, alpha, gamma, update=q_learning_upda
     return Q
 
 
-def _passes(qid, answer, cases):
-    return [lab[qid].judge_answer(case, answer(*case.args)).message for case in cases]
+# Wrong answers (the mistakes students make) and the checks' words for them.
+def first_best(q_row, epsilon, u_explore, u_action, u_tie):  # ties not broken at random
+    return int(u_action * len(q_row)) if u_explore < epsilon else int(np.argmax(q_row))
+
+
+def explores_when_greedy(q_row, epsilon, u_explore, u_action, u_tie):
+    return epsilon_greedy(q_row, 1 - epsilon, u_explore, u_action, u_tie)
+
+
+def no_terminal(Q, s, a, r, s2, terminated, alpha, gamma):
+    return q_learning_update(Q, s, a, r, s2, terminated, alpha, gamma, bootstrap_terminal=True)
+
+
+def sarsa_as_q_learning(Q, s, a, r, s2, terminated, alpha, gamma):
+    return sarsa_update(Q, s, a, r, s2, 0, terminated, alpha, gamma)
+
+
+def q_learning_as_sarsa(Q, s, a, r, s2, a2, t, alpha, gamma):
+    return q_learning_update(Q, s, a, r, s2, t, alpha, gamma)
+
+
+def replay_no_terminal(*args):
+    return replay(*args, update=no_terminal)
+
+
+TIES = "a row with tied best actions"
+RANDOM = "random values, epsilon and uniforms"
+ENDS = "a step that ends the episode"
+RANDOM_TRANSITION = "a random table and transition"
+NOT_BEST_A2 = "a next action a2 that is not the best one in s2"
+RANDOM_EXPERIENCE = "a random experience sequence"
+# a wrong answer -> the cases that catch its mistake, public and hidden (None: every case)
+WRONG = [
+    ("q1", first_best, ["three tied best actions, u_tie = 0.5: the second",
+                        "three tied best actions, u_tie = 0.95: the third",
+                        "epsilon = 0 never explores, Q = 0: a tie", TIES]),
+    ("q1", explores_when_greedy, ["one best action, u_explore >= epsilon: greedy",
+                                  "epsilon = 0 never explores, Q = 0: a tie",
+                                  TIES, TIES, RANDOM, RANDOM]),
+    ("q1", lambda *args: 1.0, None),  # a float, not an action number
+    ("q2", no_terminal, ["the same step, but it ends the episode: target -1", ENDS, ENDS]),
+    ("q2", sarsa_as_q_learning, [
+        "Q[0, 1] from 0 towards -1 + 0.9 * max(1, 2) = 0.8: 0.4",
+        "action 0, not the best action in s2 = 1: target 0.5 + 0.9 * max(1, 2) = 2.3, so "
+        "Q[0, 0] becomes 1.15", "a random 11x4 table",
+        "a transition whose action is not the best one in s2", RANDOM_TRANSITION,
+        RANDOM_TRANSITION]),
+    ("q3", q_learning_as_sarsa, ["a2 = 0: target -1 + 0.9 * Q[1, 0] = -0.1",
+                                 "a random 11x4 table"] + [NOT_BEST_A2] * 4),
+    ("q4", replay_no_terminal, ["the example worked by hand: Q = [[0, 0.45], [0.75, 0]]",
+                                "ten random episodes on the 4x3 world (374 transitions)"]
+     + [RANDOM_EXPERIENCE] * 4),  # all but "no experience at all"
+]
 
 
 @pytest.mark.parametrize("qid, answer", [
     ("q1", epsilon_greedy), ("q2", q_learning_update), ("q3", sarsa_update), ("q4", replay)])
 def test_independent_answers_pass_public_and_hidden_cases_exactly(all_cases, qid, answer):
-    assert len(all_cases[qid]) > len(lab[qid].cases())  # hidden cases are there
-    assert set(_passes(qid, answer, all_cases[qid])) == {"passed"}
+    assert_passes_every_case(lab[qid], all_cases[qid], answer)
     assert check(qid, answer, quiet=True)
 
 
-def test_wrong_answers_are_rejected(all_cases):
-    def first_best(q_row, epsilon, u_explore, u_action, u_tie):  # ties not broken at random
-        return int(u_action * len(q_row)) if u_explore < epsilon else int(np.argmax(q_row))
+@pytest.mark.parametrize("qid, wrong, caught", WRONG)
+def test_wrong_answers_fail_exactly_the_cases_that_catch_them(all_cases, qid, wrong, caught):
+    every = [case.description for case in all_cases[qid]]
+    assert sorted(failing_cases(lab[qid], all_cases[qid], wrong)) == sorted(caught or every)
 
-    def explores_when_greedy(q_row, epsilon, u_explore, u_action, u_tie):
-        return epsilon_greedy(q_row, 1 - epsilon, u_explore, u_action, u_tie)
 
+def test_wrong_answers_are_told_what_is_wrong():
     report = check("q1", first_best, quiet=True)
     assert not report and "a tie, broken by u_tie" in str(report)
-    assert not check("q1", explores_when_greedy, quiet=True)
     assert "an action number (an int)" in str(check("q1", lambda *args: 1.0, quiet=True))
-
-    def no_terminal(Q, s, a, r, s2, terminated, alpha, gamma):
-        return q_learning_update(Q, s, a, r, s2, terminated, alpha, gamma, bootstrap_terminal=True)
-
-    def sarsa_as_q_learning(Q, s, a, r, s2, terminated, alpha, gamma):
-        return sarsa_update(Q, s, a, r, s2, 0, terminated, alpha, gamma)
-
     report = check("q2", no_terminal, quiet=True)
     assert not report and "this step ended the episode (terminated=True): the target is r " \
         "alone" in str(report)
-    assert not check("q2", sarsa_as_q_learning, quiet=True)
-    assert not check("q3", lambda Q, s, a, r, s2, a2, t, alpha, gamma:
-                     q_learning_update(Q, s, a, r, s2, t, alpha, gamma), quiet=True)
-    messages = _passes("q4", lambda *args: replay(*args, update=no_terminal), all_cases["q4"])
-    assert messages.count("passed") <= 1  # only "no experience at all"
 
 
 def test_replay_gives_the_table_worked_out_by_hand():
@@ -353,8 +389,7 @@ def dqn_targets(rewards, next_q, terminated, gamma):  # a student's, written ind
 
 
 def test_dqn_targets_pass_public_and_hidden_cases(all_cases):
-    assert len(all_cases["q10"]) > len(lab["q10"].cases())
-    assert set(_passes("q10", dqn_targets, all_cases["q10"])) == {"passed"}
+    assert_passes_every_case(lab["q10"], all_cases["q10"], dqn_targets)
     assert lab["q10"].reference(*lab["q10"].cases()[0].args).tolist() == \
         pytest.approx([0.86, 1.0, 0.23], abs=1e-12)
     bootstraps_at_the_end = lambda r, q, t, g: dqn_targets(r, q, np.zeros_like(t), g)

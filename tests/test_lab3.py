@@ -8,11 +8,12 @@ import nbformat
 import numpy as np
 import pytest
 import torch
+from labharness import assert_passes_every_case, lab_cases, passing_cases
 
 from coursekit.checking import decode, encode
 from coursekit.deeptraffic import Agent, default_config
 from coursekit.deeptraffic.brain import build_network
-from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.grading import GradeOptions, grade
 from coursekit.labs.lab3 import PASS_MARK, check, lab, net_score
 from coursekit.notebooks import make_student_notebook, read_lab
 
@@ -22,9 +23,7 @@ SOLUTION = ROOT / "solutions" / "lab3_deeptraffic.ipynb"
 
 @pytest.fixture(scope="module")
 def all_cases():
-    _, graded_lab = load_lab(str(SOLUTION))
-    rng = np.random.default_rng(2025)
-    return {qid: q.cases(rng) for qid, q in graded_lab.questions.items()}
+    return lab_cases(SOLUTION, 2025)
 
 
 # Student-style answers, written with loops rather than as the references are.
@@ -61,33 +60,32 @@ def sample_batch(states, actions, rewards, next_states, n_stored, u):
 ANSWERS = {"q1": td_target, "q2": td_loss, "q3": epsilon_at, "q4": epsilon_greedy,
            "q5": replay_slot, "q6": sample_batch}
 
+# a wrong answer -> the cases that do not catch its mistake (the others all must)
 WRONG = {
-    "q1": lambda r, nq, g: r + g * nq.mean(axis=1),                       # mean, not max
-    "q2": lambda q, a, y: float(0.5 * np.sum((q.max(axis=1) - y) ** 2)),  # not the taken action
-    "q3": lambda age, b, t, m: max(m, 1.0 - age / t),                     # forgets the burn-in
-    "q4": lambda q, e, ue, ua: np.where(ue > e, np.floor(ua * 5), q.argmax(axis=1)),
-    "q5": lambda n, c, u: n % c,                                          # a ring buffer
-    "q6": lambda s, a, r, s2, n, u: (s[:len(u)], a[:len(u)], r[:len(u)], s2[:len(u)]),
+    "q1": (lambda r, nq, g: r + g * nq.mean(axis=1),                      # mean, not max
+           ["gamma = 0: the reward"]),
+    "q2": (lambda q, a, y: float(0.5 * np.sum((q.max(axis=1) - y) ** 2)),  # not the taken action
+           ["0.5 * ((1 - 2)^2 + (4 - 1)^2) = 5"]),                          # (it is the max)
+    "q3": (lambda age, b, t, m: max(m, 1.0 - age / t),                    # forgets the burn-in
+           ["age 0: during the burn-in, 1", "almost done, clamped at epsilon_min 0.05",
+            "long after: epsilon_min", "a random schedule and age", "a random schedule and age"]),
+    "q4": (lambda q, e, ue, ua: np.where(ue > e, np.floor(ua * 5), q.argmax(axis=1)), []),
+    "q5": (lambda n, c, u: n % c,                                         # a ring buffer
+           ["an empty memory: slot 0", "one slot left: slot 2999", "full, u = 0: slot 0",
+            "a random memory", "a random memory", "a random memory"]),
+    "q6": (lambda s, a, r, s2, n, u: (s[:len(u)], a[:len(u)], r[:len(u)], s2[:len(u)]), []),
 }
-
-
-def _run(question, case, answer):
-    got = decode(encode(answer(*case.args, **case.kwargs)))
-    return question.judge_answer(case, got)
 
 
 @pytest.mark.parametrize("qid", sorted(ANSWERS))
 def test_independent_answers_pass_public_and_hidden_cases(all_cases, qid):
-    assert len(all_cases[qid]) > len(lab[qid].cases())  # hidden cases came from the notebook
-    for case in all_cases[qid]:
-        outcome = _run(lab[qid], case, ANSWERS[qid])
-        assert outcome.passed, (qid, case.description, outcome.message)
+    assert_passes_every_case(lab[qid], all_cases[qid], ANSWERS[qid])
 
 
 @pytest.mark.parametrize("qid", sorted(WRONG))
-def test_wrong_answers_are_rejected(all_cases, qid):
-    failed = [not _run(lab[qid], case, WRONG[qid]).passed for case in all_cases[qid]]
-    assert any(failed), qid
+def test_wrong_answers_fail_exactly_the_cases_that_catch_them(all_cases, qid):
+    wrong, not_caught = WRONG[qid]
+    assert sorted(passing_cases(lab[qid], all_cases[qid], wrong)) == sorted(not_caught)
 
 
 def test_a_net_travels_as_data_and_is_judged_by_its_score():

@@ -3,16 +3,21 @@ judged by driving, and the solution and the blank lab grade as they should."""
 
 from pathlib import Path
 
-import nbformat
 import numpy as np
 import pytest
 import torch
+from labharness import (
+    assert_blank_scores_zero,
+    assert_full_marks,
+    assert_passes_every_case,
+    grade_solution_and_blank,
+    judge,
+    lab_cases,
+)
 
 from coursekit.checking import decode, encode
 from coursekit.driving.agents import MLP, Policy
-from coursekit.grading import GradeOptions, grade, load_lab
 from coursekit.labs.lab4 import lab, policy_laps
-from coursekit.notebooks import make_student_notebook, read_lab
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab4_driving.ipynb"
@@ -20,9 +25,7 @@ SOLUTION = ROOT / "solutions" / "lab4_driving.ipynb"
 
 @pytest.fixture(scope="module")
 def all_cases():
-    _, graded_lab = load_lab(str(SOLUTION))
-    rng = np.random.default_rng(2025)
-    return {qid: q.cases(rng) for qid, q in graded_lab.questions.items()}
+    return lab_cases(SOLUTION, 2025)
 
 
 # Student-style answers, written with loops rather than as the references are.
@@ -135,44 +138,40 @@ def _no_target_network(q_net, target_net, optimiser, batch, gamma):
     return dqn_update(q_net, q_net, optimiser, batch, gamma)
 
 
-# a wrong answer -> the words its failure must contain
+# a wrong answer -> the words its failure must contain, and the cases that do not catch it
+# (every other case, public and hidden, must)
 WRONG = {
-    "q1": (lambda x, s: (x[:, ::-1], -s), "value at"),                     # flips upside down
-    "q2": (_interleaving, "interleaved"),                                 # reshape mixes cameras
-    "q3": (lambda net, opt, x, y: cloning_step(net, opt, x, y) * 2, "the loss it returns"),
-    "q4": (_mse_dqn, "Huber"),
-    "q5": (lambda lp, r, m, g: reinforce_loss(lp, r, m, g) * 2, "the loss"),
+    "q1": (lambda x, s: (x[:, ::-1], -s), "value at", []),                 # flips upside down
+    "q2": (_interleaving, "interleaved",                                  # reshape mixes cameras
+           ["one sample: left -0.15, centre 0.1, right 0.35"]),           # (one sample: no mix)
+    "q3": (lambda net, opt, x, y: cloning_step(net, opt, x, y) * 2, "the loss it returns", []),
+    "q4": (_mse_dqn, "Huber", []),
+    "q5": (lambda lp, r, m, g: reinforce_loss(lp, r, m, g) * 2, "the loss",
+           ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0"]),
     "q6a": (lambda c, tc, ta, opt, b, g: ddpg_critic_update(c, c, ta, opt, b, g),
-            "target_critic"),
-    "q6b": (_without_tanh, "tanh(actor(s))"),
+            "target_critic", []),
+    "q6b": (_without_tanh, "tanh(actor(s))", []),
 }
-MORE_WRONG = [("q4", _no_target_network, "target_net"),
+MORE_WRONG = [("q4", _no_target_network, "target_net",
+               ["4 transitions that all end off the road: the targets are the rewards"]),
               ("q3", lambda net, opt, x, y: ((net(x)[:, 0] - y) ** 2).mean().item(),
-               "after the update")]
-
-
-def _run(question, case, answer):
-    got = decode(encode(question.call(answer, case)))
-    return question.judge_answer(case, got)
+               "after the update", [])]
 
 
 @pytest.mark.parametrize("qid", sorted(ANSWERS))
 def test_independent_answers_pass_public_and_hidden_cases(all_cases, qid):
-    assert len(all_cases[qid]) > len(lab[qid].cases())  # hidden cases came from the notebook
-    for case in all_cases[qid]:
-        outcome = _run(lab[qid], case, ANSWERS[qid])
-        assert outcome.passed, (qid, case.description, outcome.message)
+    assert_passes_every_case(lab[qid], all_cases[qid], ANSWERS[qid])
 
 
-@pytest.mark.parametrize("qid, wrong, words",
+@pytest.mark.parametrize("qid, wrong, words, not_caught",
                          [(q, *WRONG[q]) for q in sorted(WRONG)] + MORE_WRONG)
-def test_wrong_answers_fail_public_and_hidden_cases_saying_why(all_cases, qid, wrong, words):
-    public = len(lab[qid].cases())
-    outcomes = [_run(lab[qid], case, wrong) for case in all_cases[qid]]
-    failed = [o for o in outcomes if not o.passed]
-    assert any(not o.passed for o in outcomes[:public]), qid  # the student sees it
-    assert any(not o.passed for o in outcomes[public:]), qid  # and so does the grader
-    assert all(words in o.message for o in failed), [o.message for o in failed]
+def test_wrong_answers_fail_exactly_the_cases_that_catch_them_saying_why(all_cases, qid, wrong,
+                                                                         words, not_caught):
+    outcomes = [judge(lab[qid], case, wrong) for case in all_cases[qid]]
+    assert sorted(c.description for c, o in zip(all_cases[qid], outcomes) if o.passed) == \
+        sorted(not_caught)
+    assert all(words in o.message for o in outcomes if not o.passed), \
+        [o.message for o in outcomes if not o.passed]
 
 
 def test_q2_catches_interleaved_cameras_and_q6b_a_missing_tanh_on_several_samples():
@@ -250,22 +249,9 @@ def test_a_forged_policy_is_refused_not_run():
 
 
 def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
-    submissions = tmp_path / "submissions"
-    submissions.mkdir()
-    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
-    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
-    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=900, cell_timeout=400), progress=False)
-    by_name = {Path(r["file"]).stem: r for r in records}
-    solution, blank = by_name["solution"], by_name["blank"]
-    assert solution["status"] == "graded", solution["notes"]
-    questions = solution["questions"]
-    for qid in ANSWERS:
-        assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
-        assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
-    assert questions["q7"]["points"] == 4, questions["q7"]  # the DAgger policy drives
-    assert questions["q8"]["points"] == 2, questions["q8"]  # and so does DDPG
+    solution, blank = grade_solution_and_blank(SOLUTION, tmp_path, timeout=900, cell_timeout=400)
+    assert_full_marks(solution, ANSWERS)
+    assert solution["questions"]["q7"]["points"] == 4, solution["questions"]["q7"]  # DAgger drives
+    assert solution["questions"]["q8"]["points"] == 2, solution["questions"]["q8"]  # and DDPG
     assert solution["total"] == lab.max_points == 20
-    assert blank["status"] == "graded" and blank["total"] == 0
-    for qid in ANSWERS:
-        assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid
+    assert_blank_scores_zero(blank, ANSWERS)
