@@ -192,7 +192,7 @@ def _deeptraffic_evaluate(args) -> int:
 
 def _deeptraffic_train(args) -> int:
     from coursekit.deeptraffic import NetFileError, evaluate, train
-    from coursekit.deeptraffic.train import config_from_file
+    from coursekit.deeptraffic.config_files import config_from_file
 
     try:
         config = config_from_file(args.config)

@@ -160,6 +160,7 @@ def dqn(world, steps: int = 4000, gamma: float = 0.9, features="one_hot", replay
     Q_now = q_table(net, X)  # the network only changes at an update: act on its table till then
     with torch_threads(1):
         for step in range(steps):
+            # ALGO LOGIC: act epsilon-greedily, store (s, a, r, s', terminated)
             a = epsilon_greedy(Q_now[s], epsilons[step], rng.random(3))
             s2, r, terminated = (x.item() for x in sim.step(s, a, rng.random()))
             buffer.add(s, a, r, s2, terminated)
@@ -171,6 +172,7 @@ def dqn(world, steps: int = 4000, gamma: float = 0.9, features="one_hot", replay
 
             if step + 1 < learning_starts or (step + 1) % train_every:
                 continue
+            # ALGO LOGIC: one gradient step on a minibatch, the target network refreshed
             b_s, b_a, b_r, b_s2, b_done = (buffer.sample(batch_size, rng) if replay
                                            else buffer.latest(train_every))
             with torch.no_grad():  # y = r + gamma max_a' Q(s2, a'; theta^-), r alone at the end

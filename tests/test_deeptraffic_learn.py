@@ -383,7 +383,7 @@ def test_instructor_config_is_a_valid_modern_setting():
 
 
 def test_config_files_with_unknown_or_javascript_names_are_refused(tmp_path):
-    from coursekit.deeptraffic.train import config_from_file
+    from coursekit.deeptraffic.config_files import config_from_file
 
     path = tmp_path / "c.py"
     path.write_text("lanes_side = 2\npatchesAhead = 20\ntemporal_windw = 3\n")

@@ -20,13 +20,8 @@ the next.
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
-import io
 import math
-import re
 import time
-import types
 from pathlib import Path
 
 import numpy as np
@@ -35,11 +30,13 @@ from tqdm.auto import tqdm
 from coursekit.deeptraffic.agent import Agent
 from coursekit.deeptraffic.brain import Brain, TrainingConfig, default_config
 from coursekit.deeptraffic.config import FRAMES_PER_DECISION
+
+# plot_record: the students' Lab 3 notebooks import it from here (it lives in curves)
+from coursekit.deeptraffic.curves import LearningCurve, plot_record  # noqa: F401
 from coursekit.deeptraffic.decisions import DecisionSim
 from coursekit.threads import torch_threads
 
-__all__ = ["LearningCurve", "config_from_file", "plot_record", "train", "training_run_frames",
-           "validate"]
+__all__ = ["train", "training_run_frames", "validate"]
 
 RECORD_KEYS = ("decisions", "reward", "mph", "epsilon", "loss", "seconds")
 
@@ -127,51 +124,43 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
         return sim.reset(seeds, draw_seed=int(road_seeds.integers(2**63)))
 
     start = time.perf_counter()
-    window_reward, window_mph, window_n, next_log = 0.0, 0.0, 0, log_every
-    next_save = checkpoint_every or math.inf
-    next_check, best = keep_best or math.inf, (-math.inf, None)
+    window, best = _Window(roads, n_agents), _Best()
+    log_due, check_due = _Every(log_every), _Every(keep_best)
+    save_due = _Every(checkpoint_every if checkpoint is not None else None)
     with torch_threads(1):  # small nets train fastest on one thread
         try:
             obs = new_episode()
             actions = brain.forward(obs.reshape(roads * n_agents, -1))
             for step in range(steps):
+                # ALGO LOGIC: every road's agents drive 30 frames with their actions
                 obs, reward, speeds, done = sim.step(actions.reshape(roads, n_agents))
-                window_reward += float(reward.sum())
-                window_mph += float(speeds[:, 0].mean()) * roads
-                window_n += roads
+                window.add(reward, speeds)
                 if done:
                     record["run_scores"].extend(sim.scores().tolist())
                     obs = new_episode()
+                # ALGO LOGIC: store (s, a, r, s'), one SGD step per decision, act again
                 actions = brain.learn(obs.reshape(roads * n_agents, -1), reward.reshape(-1))
                 bar.update(roads)
-                decisions = (step + 1) * roads
-                if decisions >= next_log or step == steps - 1:
-                    _log(record, decisions, window_reward / (window_n * n_agents),
-                         window_mph / window_n, brain, start)
-                    window_reward, window_mph, window_n = 0.0, 0.0, 0
-                    next_log = (decisions // log_every + 1) * log_every
+                decisions, last = (step + 1) * roads, step == steps - 1
+                if log_due(decisions, last):
+                    window.log_into(record, decisions, brain, start)
                     bar.set_postfix(mph=f"{record['mph'][-1]:.1f}",
                                     eps=f"{brain.epsilon:.2f}", refresh=False)
                     if curve is not None:
                         curve.update(record)
                     if callback is not None:
                         callback(agent, record)
-                if decisions >= next_check or (keep_best and step == steps - 1):
-                    score = validate(agent, validation_runs)  # greedy: epsilon_test_time
-                    record["validation"].append([decisions, score])
-                    if score > best[0]:
-                        best = (score, {k: v.clone() for k, v in brain.net.state_dict().items()})
-                    next_check = (decisions // keep_best + 1) * keep_best
-                if checkpoint is not None and decisions >= next_save:
+                if check_due(decisions, last):  # greedy: epsilon_test_time
+                    best.consider(decisions, validate(agent, validation_runs), brain, record)
+                if save_due(decisions):
                     agent.save(checkpoint)
-                    next_save = (decisions // checkpoint_every + 1) * checkpoint_every
         except KeyboardInterrupt:
             record["interrupted"] = True
         finally:
             bar.close()
-    if best[1] is not None:
-        brain.net.load_state_dict(best[1])
-        record["best_validation"] = best[0]
+    if best.state is not None:
+        brain.net.load_state_dict(best.state)
+        record["best_validation"] = best.score
     record["seconds_total"] = time.perf_counter() - start
     record["sgd_steps"] = brain.sgd_steps
     if checkpoint is not None:
@@ -179,98 +168,51 @@ def train(config: TrainingConfig | None = None, seed: int = 0, faithful: bool = 
     return agent
 
 
-def _log(record, decisions, reward, mph, brain, start) -> None:
-    record["decisions"].append(decisions)
-    record["reward"].append(reward)
-    record["mph"].append(mph)
-    record["epsilon"].append(brain.epsilon)
-    record["loss"].append(brain.last_loss)
-    record["seconds"].append(time.perf_counter() - start)
+class _Every:
+    """Due once ``decisions`` reach the next multiple of ``n`` (and, with ``final``, at the
+    end); never for an ``n`` of 0 or None."""
+
+    def __init__(self, n):
+        self.n, self.next = n, n or math.inf
+
+    def __call__(self, decisions: int, final: bool = False) -> bool:
+        if not self.n or not (decisions >= self.next or final):
+            return False
+        self.next = (decisions // self.n + 1) * self.n
+        return True
 
 
-class LearningCurve:
-    """A learning curve redrawn in place in a notebook: mph and reward, epsilon, loss."""
+class _Window:
+    """The rewards and the ego speed since the last record point, and the record's row."""
+
+    def __init__(self, roads: int, n_agents: int):
+        self.roads, self.n_agents = roads, n_agents
+        self.reward, self.mph, self.n = 0.0, 0.0, 0
+
+    def add(self, reward, speeds) -> None:
+        self.reward += float(reward.sum())
+        self.mph += float(speeds[:, 0].mean()) * self.roads
+        self.n += self.roads
+
+    def log_into(self, record, decisions, brain, start) -> None:
+        record["decisions"].append(decisions)
+        record["reward"].append(self.reward / (self.n * self.n_agents))
+        record["mph"].append(self.mph / self.n)
+        record["epsilon"].append(brain.epsilon)
+        record["loss"].append(brain.last_loss)
+        record["seconds"].append(time.perf_counter() - start)
+        self.reward, self.mph, self.n = 0.0, 0.0, 0
+
+
+class _Best:
+    """Keep-best: the weights of the best validation score so far (Mnih et al. 2015 report
+    their best evaluated network)."""
 
     def __init__(self):
-        from IPython.display import display
+        self.score, self.state = -math.inf, None
 
-        self.handle = display(display_id=True)
-
-    def update(self, record) -> None:
-        import matplotlib.pyplot as plt
-        from IPython.display import Image
-
-        fig = plot_record(record)
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=80)
-        plt.close(fig)
-        self.handle.update(Image(buffer.getvalue()))
-
-
-def plot_record(record, axes=None):
-    """Plot a training record (mph with its reward, epsilon and loss against decisions)."""
-    import matplotlib.pyplot as plt
-
-    if axes is None:
-        fig, axes = plt.subplots(1, 3, figsize=(11, 2.8), constrained_layout=True)
-    else:
-        fig = axes[0].figure
-    x = np.asarray(record["decisions"])
-    axes[0].plot(x, record["mph"], color="tab:red")
-    axes[0].set(xlabel="decisions", ylabel="mph (ego, while training)",
-                title="speed while learning")
-    axes[1].plot(x, record["epsilon"], color="tab:blue")
-    axes[1].set(xlabel="decisions", ylabel="epsilon", title="exploration", ylim=(-0.02, 1.02))
-    axes[2].plot(x, record["loss"], color="tab:gray")
-    axes[2].set(xlabel="decisions", ylabel="TD loss per experience", title="loss")
-    if np.nanmax(np.asarray(record["loss"], dtype=float), initial=0) > 0:
-        axes[2].set_yscale("log")
-    return fig
-
-
-def config_from_file(path) -> TrainingConfig:
-    """A training config from a file: ``.json`` (a dict of settings) or ``.py``.
-
-    A ``.py`` file either assigns ``config = TrainingConfig(...)`` (or ``default_config(...)``)
-    or, like the course page's code, assigns the settings as variables (``lanes_side = 1``,
-    ``temporal_window = 3``, ``layer_defs = [...]``, ...); unset settings keep their defaults.
-    The file runs as Python: use it for your own configs, never for someone else's.
-    """
-    import json
-    import runpy
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no such config file: {path}")
-    if path.suffix == ".json":
-        try:
-            return TrainingConfig.from_dict(json.loads(path.read_text()))
-        except (json.JSONDecodeError, TypeError, ValueError) as exc:
-            raise ValueError(f"{path.name}: {exc}") from None
-    if path.suffix != ".py":
-        raise ValueError(f"a config file is .py or .json, got {path.name}")
-    names = runpy.run_path(str(path))
-    if isinstance(names.get("config"), TrainingConfig):
-        return names["config"]
-    if "config" in names:
-        raise TypeError(f"{path.name}: `config` must be a TrainingConfig (from "
-                        f"coursekit.deeptraffic import default_config), got "
-                        f"{type(names['config']).__name__}")
-    fields = sorted(f.name for f in dataclasses.fields(TrainingConfig))
-    settings = {k: v for k, v in names.items() if k in fields}
-    unknown = [k for k, v in names.items() if k not in fields and not k.startswith("_")
-               and not callable(v) and not isinstance(v, types.ModuleType)]
-    if unknown:
-        hints = []
-        for name in unknown:
-            snake = re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()
-            close = [snake] if snake in fields else difflib.get_close_matches(name, fields, 1)
-            hints.append(f"{name}" + (f" (did you mean {close[0]}?)" if close else ""))
-        raise ValueError(f"{path.name} sets unknown setting(s): {', '.join(hints)}. The course "
-                         "page's camelCase names are snake_case here, and tdtrainer_options / "
-                         "opt.* become settings of their own (learning_rate, gamma, ...); "
-                         f"the settings are {', '.join(fields)}")
-    if not settings:
-        raise ValueError(f"{path.name} sets no training settings: assign `config = "
-                         f"default_config(...)` or settings such as `lanes_side = 1`")
-    return TrainingConfig(**settings)
+    def consider(self, decisions, score, brain, record) -> None:
+        record["validation"].append([decisions, score])
+        if score > self.score:
+            self.score = score
+            self.state = {k: v.clone() for k, v in brain.net.state_dict().items()}

@@ -14,6 +14,7 @@ Modules (read in this order)
 ``camera``  observations: ``camera``, ``topdown``, ``rays``, ``state``
 ``expert``  pure pursuit (``expert_steering``, ``ExpertDriver`` with noise and swerves)
 ``metrics`` distance, laps, mean |lateral offset|, steering smoothness
+``evaluate`` a driver on a set of tracks, one car each: its metrics
 ``env``     Gymnasium envs (``DrivingEnv``, ``VectorDrivingEnv``; id "coursekit/Driving-v0")
 ``render``  matplotlib views, animation, notebook player, GIF
 ``manual``  driving by hand in a notebook to record a demonstration
@@ -29,6 +30,7 @@ Quick start::
 from coursekit.driving.camera import OBSERVATIONS, Camera, Rays, StateObs, TopDown, make_observation
 from coursekit.driving.car import CarParams
 from coursekit.driving.env import ENV_ID, DrivingEnv, VectorDrivingEnv
+from coursekit.driving.evaluate import evaluate
 from coursekit.driving.expert import ExpertDriver, expert_steering
 from coursekit.driving.metrics import DrivingMetrics
 from coursekit.driving.sim import DrivingSim
@@ -66,18 +68,3 @@ __all__ = [
     "named_track",
     "training_tracks",
 ]
-
-
-def evaluate(driver, tracks, max_laps: float = 1.0, max_steps: int = 5000, seed: int = 0,
-             start: str = "line") -> DrivingMetrics:
-    """Drive one car per track with ``driver(sim) -> steering (n_cars,)`` (all cars in one
-    simulation) until every car has driven ``max_laps`` laps, left the road or used
-    ``max_steps`` steps; returns the metrics, one entry per track."""
-    from coursekit.driving.render import as_driver
-
-    drive = as_driver(driver, seed)
-    sim = DrivingSim(tracks, max_steps=max_steps, max_laps=max_laps)
-    sim.reset(seed=seed, start=start)
-    while not sim.done.all():
-        sim.step(drive(sim))
-    return sim.metrics()

@@ -20,7 +20,7 @@ Conventions
 * ``evaluate_policy(policy, tracks)`` drives one car per track from the start line for one lap
   (at most ``max_steps``) with the policy's observations and returns the
   ``DrivingMetrics`` (distance, laps, mean |lateral offset|, steering smoothness) of
-  :func:`coursekit.driving.evaluate`.
+  :func:`coursekit.driving.evaluate.evaluate`.
 * Every trainer returns a :class:`Policy` whose ``record`` holds its learning curve (lists of
   numbers under names such as ``"step"``, ``"loss"``, ``"distance"``) and its training time;
   :func:`plot_record` draws it. ``policy.save(path)`` / :func:`load_policy` are the
@@ -40,6 +40,7 @@ from torch import nn
 from coursekit import checking
 from coursekit.driving.agents.networks import build_network, network_config
 from coursekit.driving.camera import make_observation
+from coursekit.driving.evaluate import evaluate
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 from coursekit.threads import torch_threads
@@ -249,8 +250,6 @@ def evaluate_policy(policy, tracks, max_laps: float = 1.0, max_steps: int = 3000
     policy: a :class:`Policy`, or any callable obs batch -> steering with ``observation``
     (its spec) given.
     """
-    from coursekit.driving import evaluate
-
     if isinstance(policy, Policy):
         driver = policy.driver()
     elif callable(policy) and observation is not None:
