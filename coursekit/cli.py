@@ -50,7 +50,7 @@ def _init(args) -> int:
 def _demo(args) -> int:
     from matplotlib.figure import Figure
 
-    from coursekit import demos
+    from coursekit import gridworld_demos
 
     formats = Figure().canvas.get_supported_filetypes()
     try:
@@ -59,7 +59,8 @@ def _demo(args) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    figure = {"step-rewards": demos.step_rewards_figure, "regimes": demos.regimes_figure}[args.name]
+    figure = {"step-rewards": gridworld_demos.step_rewards_figure,
+              "regimes": gridworld_demos.regimes_figure}[args.name]
     path = figure(out=args.out)
     print(f"wrote {path}")
     return 0

@@ -167,7 +167,7 @@ def test_widget_player_shows_its_picture_at_natural_size_and_a_static_fallback()
     import base64
 
     pytest.importorskip("ipywidgets")
-    from coursekit.widgets import png_size
+    from coursekit.display import png_size
 
     box = render.player(0, frames=4, every=2, static=False)
     image = box.children[-1]

@@ -33,7 +33,7 @@ def test_render_and_recording():
 def test_widget_player_at_natural_size_with_a_static_fallback():
     import base64
 
-    from coursekit.widgets import png_size
+    from coursekit.display import png_size
 
     rec = record("expert", "oval", steps=20)
     box = player(rec, every=5, static=False)

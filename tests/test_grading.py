@@ -544,6 +544,8 @@ def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
 # functions has effects (files, processes, widgets, windows): the command line, the grader,
 # notebooks on disk, and drawing.
 NOT_SEARCHED = ("coursekit.cli", "coursekit.grading", "coursekit.notebooks", "coursekit.widgets",
+                "coursekit.display", "coursekit.gridworld_widgets", "coursekit.neural_widgets",
+                "coursekit.gridworld_demos", "coursekit.gridworld_plots",
                 "coursekit.demos", "coursekit.plots", "coursekit.labs",
                 "coursekit.deeptraffic.leaderboard", "coursekit.deeptraffic.render",
                 "coursekit.driving.render")

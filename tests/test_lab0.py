@@ -139,7 +139,7 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
 def test_perceptron_explorer_names_the_gate_it_draws():
     import matplotlib.pyplot as plt
 
-    from coursekit import widgets
+    from coursekit import neural_widgets as widgets
 
     for (w1, w2, b), gate in [((-2.0, -2.0, 3.0), "NAND"), ((1.0, 1.0, -1.5), "AND"),
                               ((1.0, 1.0, -0.5), "OR"), ((1.0, 0.0, -0.5), "")]:

@@ -7,7 +7,7 @@ import pytest
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrow, Polygon, Rectangle
 
-from coursekit import demos
+from coursekit import gridworld_demos as demos
 from coursekit.gridworld import (
     bridge_grid,
     cliff_grid,
@@ -17,7 +17,7 @@ from coursekit.gridworld import (
     robot_in_a_room,
 )
 from coursekit.mdp import step_reward_regimes, value_iteration
-from coursekit.plots import plot_convergence, plot_gridworld, plot_q_values, plot_regimes
+from coursekit.gridworld_plots import plot_convergence, plot_gridworld, plot_q_values, plot_regimes
 
 matplotlib.use("Agg")  # no display needed (no figure exists yet, so switching is safe)
 

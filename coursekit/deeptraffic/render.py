@@ -465,7 +465,7 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
     overlay = check_overlay(overlay)
     states = simulate(policy, frames, seed, every=every, config=config, **config_kwargs)
     if static is None:
-        from coursekit.plots import in_notebook
+        from coursekit.display import in_notebook
 
         static = not in_notebook()
     widgets = None
@@ -483,7 +483,7 @@ def player(policy, frames: int = 300, overlay=None, seed: int = 1, *, every: int
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from coursekit.widgets import PicturePlayer
+    from coursekit.display import PicturePlayer
 
     fig, ax = _figure()
     canvas = FigureCanvasAgg(fig)

@@ -251,7 +251,7 @@ def player(recording: Recording, every: int = 2, static: bool | None = None):
 
     frames = _frames(recording, every)
     if static is None:
-        from coursekit.plots import in_notebook
+        from coursekit.display import in_notebook
 
         static = not in_notebook()
     if static:
@@ -260,7 +260,7 @@ def player(recording: Recording, every: int = 2, static: bool | None = None):
         return draw(recording.sim, trail=np.column_stack([recording.x, recording.y]), fig=fig)
     import io
 
-    from coursekit.widgets import PicturePlayer
+    from coursekit.display import PicturePlayer
 
     fig, update, frames = _moving_figure(recording, every)
 

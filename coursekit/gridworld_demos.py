@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 
 from coursekit.gridworld import robot_in_a_room
 from coursekit.mdp import step_reward_regimes, value_iteration
-from coursekit.plots import plot_gridworld, plot_regimes
+from coursekit.gridworld_plots import plot_gridworld, plot_regimes
 
 __all__ = [
     "GAMMA", "NOISE", "POSITIVE_REWARD_GAMMA", "REGIME_RANGE", "STEP_REWARDS",
@@ -93,7 +93,7 @@ def regimes_figure(out=None):
     """Every step reward regime of the 4x3 world in ``REGIME_RANGE``, with its optimal policy.
 
     Computed exactly by :func:`coursekit.mdp.step_reward_regimes` (gamma = 1, noise 0.2) and
-    drawn by :func:`coursekit.plots.plot_regimes`.
+    drawn by :func:`coursekit.gridworld_plots.plot_regimes`.
 
     Args:
         out: file to save the figure to (its folder is created if needed), or None.
