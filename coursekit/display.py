@@ -8,9 +8,13 @@ driving): where a widget frontend runs and where it does not.
 * :func:`float_slider`: the widgets' slider; :func:`figure_png`, :func:`png_size`: a figure as
   PNG bytes, and a PNG's size.
 
-A widget's display data carries a static PNG of its current picture next to the widget view,
-so a notebook executed without a widget frontend (nbconvert, nbclient, nbval) or viewed on
-GitHub still shows it.
+A widget's display data carries a static PNG of its current picture next to the widget view:
+where no widget frontend runs (a notebook executed by nbconvert, nbclient or nbval, or viewed
+on GitHub or nbviewer) that picture shows instead, and every frontend shows the richest form it
+can render. A notebook saved from JupyterLab and reopened without its kernel shows the widgets'
+last pictures when JupyterLab saves the widget state (the setting coursekit installs,
+``share/jupyter/lab/settings/overrides.d/coursekit.json``), instead of "Error displaying
+widget: model not found".
 """
 
 from __future__ import annotations

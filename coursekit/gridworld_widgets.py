@@ -10,13 +10,8 @@ static fallback picture.
   of every episode so far (:func:`q_learning_figure`); its static picture is a strip of a few
   episodes (:func:`q_learning_filmstrip`).
 
-All return an ipywidgets widget, live in Jupyter. Where no widget frontend runs (a notebook
-executed by nbconvert, nbclient or nbval, or viewed on GitHub or nbviewer) the same output shows
-a static PNG of the widget's current settings instead (:mod:`coursekit.display`). A
-notebook saved from JupyterLab and reopened without its kernel shows the widgets' last
-pictures when JupyterLab saves the widget state (the setting coursekit installs,
-``share/jupyter/lab/settings/overrides.d/coursekit.json``), instead of "Error displaying
-widget: model not found".
+All return an ipywidgets widget, live in Jupyter, with a static picture where no widget
+frontend runs (see :mod:`coursekit.display`).
 """
 
 from __future__ import annotations

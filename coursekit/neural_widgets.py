@@ -6,13 +6,8 @@
   its hidden neurons and learning rate and a play button over the epochs: the cost curve and a
   grid of test digits with the network's answers (:func:`digit_training_figure`).
 
-All return an ipywidgets widget, live in Jupyter. Where no widget frontend runs (a notebook
-executed by nbconvert, nbclient or nbval, or viewed on GitHub or nbviewer) the same output shows
-a static PNG of the widget's current settings instead (:mod:`coursekit.display`). A
-notebook saved from JupyterLab and reopened without its kernel shows the widgets' last
-pictures when JupyterLab saves the widget state (the setting coursekit installs,
-``share/jupyter/lab/settings/overrides.d/coursekit.json``), instead of "Error displaying
-widget: model not found".
+All return an ipywidgets widget, live in Jupyter, with a static picture where no widget
+frontend runs (see :mod:`coursekit.display`).
 """
 
 from __future__ import annotations

@@ -4,15 +4,14 @@ differences and torch autograd, training on the real digits, and the grading of 
 
 from pathlib import Path
 
-import nbformat
 import numpy as np
 import pytest
 import torch
+from labharness import assert_blank_scores_zero, assert_full_marks, grade_solution_and_blank
 
 from coursekit import neural
-from coursekit.grading import GradeOptions, grade, load_lab
+from coursekit.grading import load_lab
 from coursekit.labs.lab0 import ACCURACY_AT_LEAST, TRUTH_TABLE, check, digits, lab
-from coursekit.notebooks import make_student_notebook, read_lab
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab0_neural_networks.ipynb"
@@ -118,33 +117,21 @@ def test_hidden_cases_are_there_and_of_the_same_kinds():
 
 
 def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
-    submissions = tmp_path / "submissions"
-    submissions.mkdir()
-    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
-    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
-    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=600), progress=False)
-    by_name = {Path(r["file"]).stem: r for r in records}
-    solution, blank = by_name["solution"], by_name["blank"]
-    assert solution["status"] == "graded", solution["notes"]
+    solution, blank = grade_solution_and_blank(SOLUTION, tmp_path, timeout=600)
     assert solution["total"] == solution["max"] == lab.max_points == 12
-    for qid, q in solution["questions"].items():
-        assert q["points"] == q["max"], (qid, q)
-        assert q["hidden_passed"] == q["hidden_total"] > 0, (qid, q)
-    assert blank["status"] == "graded" and blank["total"] == 0
-    for qid, q in blank["questions"].items():
-        assert q["note"].lower().rstrip(".") == "not implemented yet", (qid, q)
+    assert_full_marks(solution, solution["questions"])
+    assert_blank_scores_zero(blank, blank["questions"])
 
 
 def test_perceptron_explorer_names_the_gate_it_draws():
     import matplotlib.pyplot as plt
 
-    from coursekit import neural_widgets as widgets
+    from coursekit import neural_widgets
 
     for (w1, w2, b), gate in [((-2.0, -2.0, 3.0), "NAND"), ((1.0, 1.0, -1.5), "AND"),
                               ((1.0, 1.0, -0.5), "OR"), ((1.0, 0.0, -0.5), "")]:
-        fig = widgets.perceptron_figure(w1, w2, b)
+        fig = neural_widgets.perceptron_figure(w1, w2, b)
         title = fig.axes[1].get_title()
         assert title.endswith(f": {gate}") if gate else title == "truth table", title
         plt.close(fig)
-    assert widgets.perceptron_explorer().png.startswith(b"\x89PNG")
+    assert neural_widgets.perceptron_explorer().png.startswith(b"\x89PNG")
