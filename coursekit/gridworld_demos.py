@@ -16,8 +16,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from coursekit.gridworld import robot_in_a_room
-from coursekit.mdp import step_reward_regimes, value_iteration
 from coursekit.gridworld_plots import plot_gridworld, plot_regimes
+from coursekit.mdp import step_reward_regimes, value_iteration
 
 __all__ = [
     "GAMMA", "NOISE", "POSITIVE_REWARD_GAMMA", "REGIME_RANGE", "STEP_REWARDS",

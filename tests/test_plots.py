@@ -16,8 +16,8 @@ from coursekit.gridworld import (
     frozen_lake,
     robot_in_a_room,
 )
-from coursekit.mdp import step_reward_regimes, value_iteration
 from coursekit.gridworld_plots import plot_convergence, plot_gridworld, plot_q_values, plot_regimes
+from coursekit.mdp import step_reward_regimes, value_iteration
 
 matplotlib.use("Agg")  # no display needed (no figure exists yet, so switching is safe)
 

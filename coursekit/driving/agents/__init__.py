@@ -80,7 +80,7 @@ __all__ = [
     "collect_demonstrations", "critic_loss", "dagger", "ddpg_actor_update",
     "ddpg_critic_update", "dqn_loss", "dqn_update",
     "evaluate_policy", "gaussian_log_prob", "learner_rollouts", "load_policy",
-    "make_dataset", "make_net", "plot_record", "policy_from_data", "reinforce_loss", "rewards_to_go",
-    "soft_update", "train_cloning", "train_ddpg", "train_dqn",
+    "make_dataset", "make_net", "plot_record", "policy_from_data", "reinforce_loss",
+    "rewards_to_go", "soft_update", "train_cloning", "train_ddpg", "train_dqn",
     "train_reinforce",
 ]
