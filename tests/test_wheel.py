@@ -7,11 +7,14 @@ Jupyter, ...) from the test environment's site-packages through a path file; cou
 comes only from the wheel (the checkout's editable install is not on that path, which the
 test checks)."""
 
+import contextlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import tempfile
 import zipfile
 from email.parser import Parser
 from pathlib import Path
@@ -25,11 +28,41 @@ SKIP = shutil.ignore_patterns(".git", ".venv", "build", "dist", "*.egg-info", "_
                               ".pytest_cache", "tests", "benchmarks")
 
 
-def _run(cmd, **kwargs):
-    done = subprocess.run([str(c) for c in cmd], check=False, capture_output=True, text=True,
-                          timeout=600, **kwargs)
-    assert done.returncode == 0, f"{cmd}: {done.stdout[-2000:]}\n{done.stderr[-3000:]}"
-    return done
+# The notebook runner the fresh venv runs: nbclient, the kernel talking over Unix sockets in
+# a private folder (argv[3]) rather than TCP ports on localhost that another kernel may take.
+EXECUTE = """\
+import sys, nbformat
+from jupyter_client.manager import KernelManager
+from nbclient import NotebookClient
+notebook, folder, sockets = sys.argv[1:4]
+nb = nbformat.read(notebook, as_version=4)
+km = KernelManager(kernel_name=nb.metadata.kernelspec.name, transport="ipc", ip=sockets)
+NotebookClient(nb, km=km, timeout=240, startup_timeout=120,
+               resources={"metadata": {"path": folder}}).execute()
+nbformat.write(nb, notebook)
+"""
+KERNEL_TIMEOUT = 420  # seconds for one notebook, kernel start included (about 20 s when idle)
+
+
+def _run(cmd, timeout=600, **kwargs):
+    """Run ``cmd``; fail with its output if it fails, or if it (or anything it started, such
+    as a kernel) is still running after ``timeout`` seconds: the whole process group is
+    killed then, so a hang costs minutes, not the CI job."""
+    proc = subprocess.Popen([str(c) for c in cmd], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, **kwargs)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        pytest.fail(f"{cmd[:3]} did not finish in {timeout} s (killed): {out[-2000:]}\n"
+                    f"{err[-3000:]}", pytrace=False)
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # a kernel left behind
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, f"{cmd}: {out[-2000:]}\n{err[-3000:]}"
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 @pytest.fixture(scope="module")
@@ -65,10 +98,7 @@ def test_the_wheel_carries_labs_lectures_nets_and_no_solutions(wheel):
     assert not {r.name for r in core} & {"jupyterlab", "nbval", "stable-baselines3"}
 
 
-@pytest.mark.xfail(strict=False, reason="in the full suite (2 workers) the lecture's kernel "
-                   "was seen to wait forever, while the test passes alone in about 20 s: "
-                   "open, see the session note")
-def test_installed_elsewhere_init_makes_a_course_that_runs(wheel, tmp_path):
+def test_installed_elsewhere_init_makes_a_course_that_runs(wheel, tmp_path, request):
     import importlib.metadata
 
     venv = tmp_path / "venv"
@@ -91,7 +121,15 @@ def test_installed_elsewhere_init_makes_a_course_that_runs(wheel, tmp_path):
             assert req.specifier.contains(version, prereleases=True), (text, version)
 
     env = {k: v for k, v in os.environ.items() if not k.startswith(("JUPYTER", "PYTHON"))}
-    env["JUPYTER_DATA_DIR"] = str(tmp_path / "user-jupyter")  # no user-level kernels
+    # The kernel shares nothing with the other kernels on the machine (the suite's other
+    # worker runs notebooks at the same time): no user-level kernels, its own IPython
+    # folder (history database), runtime folder, and sockets (below).
+    env["JUPYTER_DATA_DIR"] = str(tmp_path / "user-jupyter")
+    env["JUPYTER_RUNTIME_DIR"] = str(tmp_path / "runtime")
+    env["IPYTHONDIR"] = str(tmp_path / "ipython")
+    # (a short path: a Unix socket's name must fit in 107 bytes)
+    sockets = Path(tempfile.mkdtemp(prefix="coursekit-ipc-"))
+    request.addfinalizer(lambda: shutil.rmtree(sockets, ignore_errors=True))
     course = tmp_path / "my course"
     done = _run([venv / "bin" / "coursekit", "init", course], cwd=tmp_path, env=env)
     assert "registered the Jupyter kernel 'coursekit'" in done.stdout
@@ -101,14 +139,10 @@ def test_installed_elsewhere_init_makes_a_course_that_runs(wheel, tmp_path):
     def execute(notebook: Path, extra: str):
         nb = nbformat.read(notebook, as_version=4)
         nb.cells.append(nbformat.v4.new_code_cell(extra))
-        script = ("import sys, nbformat\nfrom nbclient import NotebookClient\n"
-                  "nb = nbformat.read(sys.argv[1], as_version=4)\n"
-                  "NotebookClient(nb, timeout=300, kernel_name=nb.metadata.kernelspec.name,"
-                  " resources={'metadata': {'path': sys.argv[2]}}).execute()\n"
-                  "nbformat.write(nb, sys.argv[1])\n")
         run_copy = tmp_path / f"run_{notebook.name}"
         nbformat.write(nb, run_copy)
-        _run([python, "-c", script, run_copy, notebook.parent], cwd=tmp_path, env=env)
+        _run([python, "-c", EXECUTE, run_copy, notebook.parent, sockets / notebook.stem[:8]],
+             timeout=KERNEL_TIMEOUT, cwd=tmp_path, env=env)
         return "".join(o.get("text", "") for o in nbformat.read(run_copy, 4).cells[-1].outputs)
 
     where = "import coursekit, sys; print(coursekit.__file__, sys.prefix, sep='\\n')"
