@@ -18,7 +18,7 @@ dependencies:
   - ipykernel>=6.25
   - gymnasium>=1.2
   - tqdm>=4.40
-  - scikit-learn>=1.0
+  - scikit-learn>=1.1.3
   # coursekit[cluster]
   - distributed
   # coursekit[course]
