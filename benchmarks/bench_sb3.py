@@ -29,7 +29,8 @@ def steps_per_second(venv, steps: int) -> tuple[float, float]:
                 device="cpu")
     wall, cpu = time.perf_counter(), time.process_time()
     model.learn(steps)
-    return steps / (time.perf_counter() - wall), steps / (time.process_time() - cpu)
+    done = model.num_timesteps  # whole rollouts: at least n_steps x n_envs, maybe more than asked
+    return done / (time.perf_counter() - wall), done / (time.process_time() - cpu)
 
 
 def main() -> None:
