@@ -20,7 +20,7 @@ dependencies:
   - tqdm>=4.40
   - scikit-learn>=1.1.3
   # coursekit[cluster]
-  - distributed
+  - distributed>=2024.1.0
   # coursekit[course]
   - jupyterlab>=4.0
   - ipywidgets>=8.0

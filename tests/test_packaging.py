@@ -65,8 +65,7 @@ def test_environment_yml_is_conda_forge_only_with_torch_at_the_pip_pin():
 
 def test_every_dependency_has_a_lower_bound():
     extras = PROJECT["optional-dependencies"]
-    # (the [cluster] extra came in at the end of issue 14's work: its bound is not measured)
-    measured = [r for name in ("course", "sb3", "dev") for r in extras[name]
+    measured = [r for name in ("course", "sb3", "dev", "cluster") for r in extras[name]
                 if not r.startswith("coursekit[")]
     for requirement in PROJECT["dependencies"] + measured:
         assert ">=" in requirement, f"{requirement}: no lower bound"
