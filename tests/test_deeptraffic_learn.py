@@ -155,6 +155,24 @@ def test_brain_stores_each_action_with_the_reward_that_followed_it():
     assert brain.age == 4 and brain.sgd_steps == 0
 
 
+def test_n_step_returns_store_the_discounted_rewards_and_the_state_n_later():
+    cfg = default_config(start_learn_threshold=100, gamma=0.5, n_step=3)
+    brain = Brain(cfg, n_agents=1, seed=0, faithful=False)
+    states = [np.full((1, 30), k / 10, np.float32) for k in range(6)]
+    actions = [brain.learn(states[0], 0.0)]
+    for k in range(1, 6):
+        actions.append(brain.learn(states[k], float(k)))  # reward k follows action k-1
+    assert len(brain.memory) == 2  # (s_0, a_0, r_0 + g r_1 + g^2 r_2, s_3), then from s_1
+    for i in range(2):
+        assert np.allclose(brain.memory.states[i], states[i][0])
+        assert brain.memory.actions[i] == actions[i][0]
+        assert brain.memory.rewards[i] == pytest.approx((i + 1) + 0.5 * (i + 2) + 0.25 * (i + 3))
+        assert np.allclose(brain.memory.next_states[i], states[i + 3][0])
+    assert brain.bootstrap_gamma == 0.125
+    faithful = Brain(cfg, n_agents=1, seed=0)  # the original learner ignores n_step
+    assert faithful.n_step == 1 and faithful.bootstrap_gamma == 0.5
+
+
 def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
     cfg = default_config(layer_defs=[{"type": "input", "out_depth": 30},
                                      {"type": "fc", "num_neurons": 20, "activation": "tanh"},
@@ -184,6 +202,7 @@ def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
     ({"learning_steps_burnin": 20000}, "learning_steps_burnin"),
     ({"random_action_distribution": [0.5, 0.5]}, "random_action_distribution"),
     ({"optimizer": "rmsprop"}, "optimizer"),
+    ({"n_step": 0}, "n_step"),
 ])
 def test_bad_settings_are_refused_with_a_clear_message(changes, message):
     with pytest.raises((ValueError, TypeError), match=message):

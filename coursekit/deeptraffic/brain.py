@@ -48,7 +48,13 @@ each road). Each agent keeps its own windows of past states, actions and rewards
 the network and the memory, and ``backward`` does one SGD step per agent's decision, as one
 original brain taking n turns would (``faithful=True``). With ``faithful=False`` the opt-in
 modern options apply (``optimizer="adam"``, ``target_update``, ``double_dqn``,
-``loss="huber"``, ``updates_per_step``).
+``loss="huber"``, ``updates_per_step``, ``n_step``).
+
+``n_step`` = n > 1 learns from n-step returns (Sutton & Barto eq. 7.1; Rainbow, Hessel et al.
+2018): each agent keeps its last n + 1 net inputs, actions and rewards, and the memory stores
+``(s_t, a_t, r_t + gamma r_{t+1} + ... + gamma^(n-1) r_{t+n-1}, s_{t+n})``, whose target
+bootstraps with ``gamma^n``. A change of speed shows in the reward over several decisions
+(0.02 of gas per decision), so n steps carry it back n times faster than one.
 
 Conventions: states are learning inputs (n, num_states) laid out as the game's
 (:meth:`Simulation.learning_inputs`); actions 0..4; a reward is the game's
@@ -111,7 +117,8 @@ class TrainingConfig:
     "adam"), ``target_update`` (copy the network into a target network every this many SGD
     steps; 0: no target network), ``double_dqn``, ``loss`` ("l2" or "huber"),
     ``updates_per_step`` (SGD steps per batched decision of all agents; 0: one per agent, as
-    the original) and ``n_roads`` (roads driving and learning at once). Adam ignores
+    the original), ``n_step`` (learn from n-step returns; 1: the original's one-step target)
+    and ``n_roads`` (roads driving and learning at once). Adam ignores
     ``momentum`` and ``l2_decay`` (it has its own moments and no weight decay here).
     """
 
@@ -142,12 +149,13 @@ class TrainingConfig:
     double_dqn: bool = False
     loss: str = "l2"
     updates_per_step: int = 0
+    n_step: int = 1
     n_roads: int = 32
 
     def __post_init__(self):
         _ = self.game  # checks the game parameters
         for name in ("train_iterations", "experience_size", "learning_steps_total",
-                     "batch_size", "n_roads"):
+                     "batch_size", "n_roads", "n_step"):
             _check_int(self, name, 1)
         for name in ("temporal_window", "start_learn_threshold", "learning_steps_burnin",
                      "target_update", "updates_per_step"):
@@ -479,10 +487,16 @@ class Brain:
         self.past_states = np.zeros((n, T, S), dtype=np.float32)
         self.past_actions = np.zeros((n, T), dtype=np.int64)
         # The two latest net inputs, actions and rewards of each agent (the original's windows).
-        self.net_window = np.zeros((2, n, config.network_size), dtype=np.float32)
-        self.action_window = np.zeros((2, n), dtype=np.int64)
-        self.reward_window = np.zeros((2, n), dtype=np.float32)
         modern = not self.faithful
+        # The latest n + 1 net inputs, actions and rewards of each agent (the original's
+        # windows; n = 1 there), oldest first: experience t is complete n decisions later.
+        self.n_step = config.n_step if modern else 1
+        window = self.n_step + 1
+        self.net_window = np.zeros((window, n, config.network_size), dtype=np.float32)
+        self.action_window = np.zeros((window, n), dtype=np.int64)
+        self.reward_window = np.zeros((window, n), dtype=np.float32)
+        self.discounts = (config.gamma ** np.arange(self.n_step)).astype(np.float32)
+        self.bootstrap_gamma = config.gamma ** self.n_step
         self.loss_kind = config.loss if modern else "l2"
         self.double = modern and config.double_dqn
         self.target_update = config.target_update if modern else 0
@@ -518,8 +532,8 @@ class Brain:
         else:  # the window is not full yet: the original's "random" action here is always 0
             x = np.zeros((self.n, self.config.network_size), dtype=np.float32)
             actions = np.zeros(self.n, dtype=np.int64)
-        self.net_window = np.stack([self.net_window[1], x])
-        self.action_window = np.stack([self.action_window[1], actions])
+        self.net_window = np.concatenate([self.net_window[1:], x[None]])
+        self.action_window = np.concatenate([self.action_window[1:], actions[None]])
         if self.T:
             self.past_states = np.concatenate([states[:, None], self.past_states[:, :-1]], 1)
             self.past_actions = np.concatenate([actions[:, None], self.past_actions[:, :-1]], 1)
@@ -530,13 +544,14 @@ class Brain:
     def backward(self, rewards) -> None:
         """Take the reward of every agent's last action; store and learn."""
         rewards = np.broadcast_to(np.asarray(rewards, dtype=np.float32), (self.n,))
-        self.reward_window = np.stack([self.reward_window[1], rewards])
+        self.reward_window = np.concatenate([self.reward_window[1:], rewards[None]])
         if not self.learning:
             return
         self.age += self.n
-        if self.forward_passes > self.T + 1:  # an experience (s, a, r, s') is complete
-            self.memory.add(self.net_window[0], self.action_window[0], self.reward_window[0],
-                            self.net_window[1])
+        if self.forward_passes > self.T + self.n_step:  # an experience (s, a, r, s') is complete
+            returns = self.discounts @ self.reward_window[:-1]  # the n rewards after s
+            self.memory.add(self.net_window[0], self.action_window[0], returns,
+                            self.net_window[-1])
         if len(self.memory) > self.config.start_learn_threshold:
             steps = self.config.updates_per_step if not self.faithful else 0
             self.update(steps or self.n)
@@ -554,7 +569,7 @@ class Brain:
             with torch.no_grad():
                 next_q = (self.net if self.target is None else self.target)(next_states[k])
                 online = self.net(next_states[k]) if self.double else None
-                y = td_target(rewards[k], next_q, cfg.gamma, online)
+                y = td_target(rewards[k], next_q, self.bootstrap_gamma, online)
             loss = td_loss(self.net(states[k]), actions[k], y, self.loss_kind)
             if isinstance(self.optimizer, ConvNetJSSGD):
                 self.optimizer.step(torch.autograd.grad(loss, self.params))

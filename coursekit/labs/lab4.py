@@ -647,10 +647,15 @@ def _policy_judge(name, camera):
     return judge
 
 
-lab.question("q7", name="my_policy", points=4, kind="value",
+POLICY_EXPECTED = ("a trained Policy, what a trainer returns (train_cloning, dagger, "
+                   "train_dqn, train_reinforce, train_ddpg), not its network: assign e.g. "
+                   "my_rl_policy = ddpg, where ddpg = train_ddpg(...)")
+
+lab.question("q7", name="my_policy", points=4, kind="value", expects=POLICY_EXPECTED,
              title="A camera policy that drives held-out tracks")(
     _policy_judge("my_policy", camera=True))
 lab.question("q8", name="my_rl_policy", points=2, kind="value", cell="q7",
+             expects=POLICY_EXPECTED,
              title="A reinforcement-learning policy that drives held-out tracks")(
     _policy_judge("my_rl_policy", camera=False))
 
