@@ -5,6 +5,7 @@ Run from the repository root::
     .venv/bin/python benchmarks/bench_deeptraffic_train.py            # about 3 to 5 minutes
     .venv/bin/python benchmarks/bench_deeptraffic_train.py --quick    # a smoke test
     .venv/bin/python benchmarks/bench_deeptraffic_train.py --seeds 0 1 2 3 4
+    .venv/bin/python benchmarks/bench_deeptraffic_train.py --lab3   # Lab 3's solution, seeds 0-3
 
 What it measures
 ----------------
@@ -22,11 +23,20 @@ What it measures
   evaluation seconds and the score. The original JavaScript takes about 375 s to train and
   245 s to evaluate on this kind of machine, and scores about 66 mph; the target is at least
   20x faster for the same work.
+
+* ``--lab3``: Lab 3's solution config (read from the solution notebook's config cell), trained
+  as the notebook trains it (``LAB3_TRAIN``) for each of ``--seeds`` (default 0 1 2 3) and
+  scored as the grader scores it (500 x 2000, fast mode, seed 0): the seed -> mph table the
+  notebook, ``coursekit.labs.lab3`` and ``tests/test_lab3.py`` quote, with CPU seconds
+  (``time.process_time``, which other jobs on the machine do not inflate much) and wall
+  seconds.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
 import sys
 import time
@@ -42,6 +52,38 @@ except ImportError:  # run from a checkout without an installed package
 from coursekit.deeptraffic import default_config, evaluate, train
 
 ORIGINAL_TRAIN, ORIGINAL_EVAL, ORIGINAL_SCORE = 375.0, 245.0, "66-67"
+LAB3 = Path(__file__).resolve().parents[1] / "solutions" / "lab3_deeptraffic.ipynb"
+#: How the Lab 3 solution trains its config (the notebook's training cell says the same).
+LAB3_TRAIN = {"faithful": False, "keep_best": 40000}
+
+
+def lab3_config():
+    """The config of Lab 3's solution notebook: its config cell run without the print."""
+    cells = json.loads(LAB3.read_text())["cells"]
+    source = next("".join(c["source"]) for c in cells if c["cell_type"] == "code"
+                  and "config = default_config(" in "".join(c["source"]))
+    namespace = {"default_config": default_config}
+    exec(source.split("\nprint(")[0], namespace)  # our own notebook, not a submission
+    return namespace["config"]
+
+
+def lab3_table(seeds) -> int:
+    """Train Lab 3's solution config for each seed as the notebook does; print the table."""
+    config = lab3_config()
+    call = ", ".join(f"{k}={v!r}" for k, v in LAB3_TRAIN.items())
+    print(f"Lab 3's solution config, train(config, seed, {call}), then 500 x 2000 (fast, "
+          f"seed 0); load average {os.getloadavg()[0]:.1f} at the start:")
+    print("| seed | mph | training CPU s | training wall s |\n|---:|---:|---:|---:|")
+    scores = []
+    for seed in seeds:
+        cpu, wall = time.process_time(), time.perf_counter()
+        agent = train(config, seed=seed, progress=False, **LAB3_TRAIN)
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        scores.append(evaluate(agent, config=config.game, runs=500, frames=2000, mode="fast",
+                               seed=0).score)
+        print(f"| {seed} | {scores[-1]:.2f} | {cpu:.0f} | {wall:.0f} |", flush=True)
+    print(f"lowest {min(scores):.2f}, median {statistics.median(scores):.2f} mph")
+    return 0
 
 
 def decisions_per_second(decisions: int, n_roads: int, faithful: bool) -> float:
@@ -60,9 +102,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes, a smoke test")
     parser.add_argument("--decisions", type=int, default=3000, help="decisions timed per mode")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2],
-                        help="training seeds of the default network (default 0 1 2)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="training seeds (default 0 1 2; with --lab3, 0 1 2 3)")
+    parser.add_argument("--lab3", action="store_true",
+                        help="Lab 3's solution config: the seed -> mph table")
     args = parser.parse_args(argv)
+    if args.lab3:
+        return lab3_table(args.seeds or [0, 1, 2, 3])
+    args.seeds = args.seeds or [0, 1, 2]
     decisions = 300 if args.quick else args.decisions
 
     print("Training speed, the course's default network (wall time):")

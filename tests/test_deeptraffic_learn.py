@@ -173,6 +173,20 @@ def test_n_step_returns_store_the_discounted_rewards_and_the_state_n_later():
     assert faithful.n_step == 1 and faithful.bootstrap_gamma == 0.5
 
 
+def test_the_learning_rate_falls_to_final_learning_rate_over_the_training():
+    cfg = default_config(optimizer="adam", learning_rate=1e-3, final_learning_rate=1e-4,
+                         train_iterations=1000, start_learn_threshold=10, updates_per_step=1)
+    brain = Brain(cfg, n_agents=100, seed=0, faithful=False)
+    lrs = []
+    for _ in range(10):
+        brain.learn(np.random.default_rng(0).random((100, 30), np.float32), np.zeros(100))
+        lrs.append(brain.optimizer.param_groups[0]["lr"])
+    assert lrs[0] == 1e-3  # no update before start_learn_threshold
+    assert lrs[-2] == pytest.approx(1e-3 + 0.9 * (1e-4 - 1e-3))  # updated at age 900 of 1000
+    assert lrs[-1] == pytest.approx(1e-4)  # at train_iterations
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+
+
 def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
     cfg = default_config(layer_defs=[{"type": "input", "out_depth": 30},
                                      {"type": "fc", "num_neurons": 20, "activation": "tanh"},
@@ -203,6 +217,7 @@ def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
     ({"random_action_distribution": [0.5, 0.5]}, "random_action_distribution"),
     ({"optimizer": "rmsprop"}, "optimizer"),
     ({"n_step": 0}, "n_step"),
+    ({"final_learning_rate": -1.0}, "final_learning_rate"),
 ])
 def test_bad_settings_are_refused_with_a_clear_message(changes, message):
     with pytest.raises((ValueError, TypeError), match=message):

@@ -117,8 +117,10 @@ class TrainingConfig:
     "adam"), ``target_update`` (copy the network into a target network every this many SGD
     steps; 0: no target network), ``double_dqn``, ``loss`` ("l2" or "huber"),
     ``updates_per_step`` (SGD steps per batched decision of all agents; 0: one per agent, as
-    the original), ``n_step`` (learn from n-step returns; 1: the original's one-step target)
-    and ``n_roads`` (roads driving and learning at once). Adam ignores
+    the original), ``n_step`` (learn from n-step returns; 1: the original's one-step target),
+    ``final_learning_rate`` (the learning rate falls in a straight line from
+    ``learning_rate`` to this over the ``train_iterations`` decisions; None: constant) and
+    ``n_roads`` (roads driving and learning at once). Adam ignores
     ``momentum`` and ``l2_decay`` (it has its own moments and no weight decay here).
     """
 
@@ -150,6 +152,7 @@ class TrainingConfig:
     loss: str = "l2"
     updates_per_step: int = 0
     n_step: int = 1
+    final_learning_rate: float | None = None
     n_roads: int = 32
 
     def __post_init__(self):
@@ -168,6 +171,8 @@ class TrainingConfig:
             _check_real(self, name, 0.0, 1.0)
         for name in ("learning_rate", "momentum", "l2_decay"):
             _check_real(self, name, 0.0, math.inf)
+        if self.final_learning_rate is not None:
+            _check_real(self, "final_learning_rate", 0.0, math.inf)
         if self.momentum >= 1:
             raise ValueError(f"momentum must be in [0, 1), got {self.momentum!r}")
         if self.start_learn_threshold >= self.experience_size:
@@ -504,11 +509,15 @@ class Brain:
         if self.target is not None:
             self.target.load_state_dict(self.net.state_dict())
         if modern and config.optimizer == "adam":
-            self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate)
+            # foreach: one call per operation for all parameters (a small net's step costs
+            # the calls, not the arithmetic)
+            self.optimizer = torch.optim.Adam(self.net.parameters(), lr=config.learning_rate,
+                                              foreach=True)
         else:
             self.optimizer = ConvNetJSSGD(self.net, config.learning_rate, config.momentum,
                                           config.l2_decay, config.batch_size)
         self.params = list(self.net.parameters())
+        self.lr_schedule = modern and config.final_learning_rate is not None
 
     # -- acting ------------------------------------------------------------------------------
 
@@ -564,6 +573,10 @@ class Brain:
     def update(self, steps: int) -> None:
         """``steps`` SGD steps, each on its own batch drawn from the memory."""
         cfg = self.config
+        if self.lr_schedule:  # linear from learning_rate to final_learning_rate
+            done = min(1.0, self.age / cfg.train_iterations)
+            self.set_learning_rate(cfg.learning_rate
+                                   + done * (cfg.final_learning_rate - cfg.learning_rate))
         states, actions, rewards, next_states = self.memory.sample(cfg.batch_size, steps)
         for k in range(steps):
             with torch.no_grad():
@@ -581,3 +594,10 @@ class Brain:
             if self.target_update and self.sgd_steps % self.target_update == 0:
                 self.target.load_state_dict(self.net.state_dict())
         self.last_loss = float(loss.detach()) / cfg.batch_size
+
+    def set_learning_rate(self, lr: float) -> None:
+        if isinstance(self.optimizer, ConvNetJSSGD):
+            self.optimizer.lr = lr
+        else:
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
