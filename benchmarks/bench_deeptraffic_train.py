@@ -54,7 +54,7 @@ from coursekit.deeptraffic import default_config, evaluate, train
 ORIGINAL_TRAIN, ORIGINAL_EVAL, ORIGINAL_SCORE = 375.0, 245.0, "66-67"
 LAB3 = Path(__file__).resolve().parents[1] / "solutions" / "lab3_deeptraffic.ipynb"
 #: How the Lab 3 solution trains its config (the notebook's training cell says the same).
-LAB3_TRAIN = {"faithful": False, "keep_best": 40000}
+LAB3_TRAIN = {"faithful": False}
 
 
 def lab3_config():
