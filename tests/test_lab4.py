@@ -17,7 +17,7 @@ from labharness import (
 
 from coursekit.checking import decode, encode
 from coursekit.driving.agents import MLP, Policy
-from coursekit.labs.lab4 import lab, policy_laps
+from coursekit.labs.lab4 import check, lab, policy_laps
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab4_driving.ipynb"
@@ -235,6 +235,9 @@ def test_a_policy_travels_as_data_and_is_judged_by_driving():
     camera = lab["q7"].judge_answer(lab["q7"].cases()[0], back)
     assert "must drive from the camera" in camera.message
     assert "expected my_policy" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+    report = str(check("q8", torch.nn.Linear(6, 5), quiet=True))  # my_rl_policy = ddpg.net
+    assert "my_rl_policy is a torch.nn.modules.linear.Linear object: expected a trained " \
+        "Policy" in report and "not its network" in report, report
 
 
 def test_a_forged_policy_is_refused_not_run():
