@@ -129,10 +129,11 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     for qid in ANSWERS:
         assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
         assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
-    # The solution's config, trained with seeds 0-3 on this kind of machine, scored 70.72,
-    # 69.26, 68.85 and 68.49 mph (fast evaluation, 500 x 2000): 65 mph holds with a margin of
-    # 3.49 mph; 68 and 71 do not hold with a margin across seeds and CPUs (the same seed
-    # scored 2 mph apart on two machines before), so q8 is checked for consistency only.
+    # The solution's config (3-step returns, 256 roads), trained with seeds 0, 1, 2, 3 on
+    # this kind of machine, scored 69.77, 69.49, 71.37 and 70.52 mph (fast evaluation,
+    # 500 x 2000; benchmarks/bench_deeptraffic_train.py --lab3): 65 mph holds with a margin
+    # of 4.49 mph; 68 holds with 1.49 and 71 fails for three seeds, while the same seed has
+    # scored 2 mph apart on two machines, so q8 is checked for consistency only.
     assert questions["q7"]["points"] == 4, questions["q7"]
     q8 = questions["q8"]
     scores = [float(m) for c in q8["public"] if not c["passed"]
