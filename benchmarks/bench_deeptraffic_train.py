@@ -63,7 +63,7 @@ def lab3_config():
     source = next("".join(c["source"]) for c in cells if c["cell_type"] == "code"
                   and "config = default_config(" in "".join(c["source"]))
     namespace = {"default_config": default_config}
-    exec(source.split("\nprint(")[0], namespace)  # our own notebook, not a submission
+    exec(source.split("\nprint(")[0], namespace)  # noqa: S102 -- our own notebook, not a submission
     return namespace["config"]
 
 

@@ -184,7 +184,7 @@ def test_the_learning_rate_falls_to_final_learning_rate_over_the_training():
     assert lrs[0] == 1e-3  # no update before start_learn_threshold
     assert lrs[-2] == pytest.approx(1e-3 + 0.9 * (1e-4 - 1e-3))  # updated at age 900 of 1000
     assert lrs[-1] == pytest.approx(1e-4)  # at train_iterations
-    assert all(a >= b for a, b in zip(lrs, lrs[1:]))
+    assert lrs == sorted(lrs, reverse=True)
 
 
 def test_network_follows_the_layer_definitions_and_convnetjs_initialisation():
