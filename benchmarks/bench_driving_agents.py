@@ -105,7 +105,8 @@ def methods(quick: bool, camera_rl: bool = False, seed: int = 0):
         "DDPG from the camera": ("camera", lambda: train_ddpg(
             steps=4000 // k, observation={"mode": "camera"}, actor_lr=1e-4, seed=seed)),
         "REINFORCE from the camera (Gaussian)": ("camera", lambda: train_reinforce(
-            **REINFORCE_CAMERA, iterations=REINFORCE_CAMERA["iterations"] // k, seed=seed)),
+            **{**REINFORCE_CAMERA, "iterations": REINFORCE_CAMERA["iterations"] // k},
+            seed=seed)),
     } if camera_rl else {}
     return {
         "cloning (plain)": ("camera", plain),
