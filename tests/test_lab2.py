@@ -423,8 +423,12 @@ def test_coursekit_dqn_learns_the_4x3_world_and_the_ablations_hurt():
     assert both.max() < 0.15 and both.mean() < 0.06, both
     assert no_replay.min() > 0.3 and no_replay.mean() > 3 * no_target.mean(), no_replay
     assert no_target.mean() > both.mean(), (no_target, both)
+    # The judge reruns two seeds only: that is the table's answer because it is every seed's
+    # (measured 3.2-11x).
+    assert (no_replay > 2 * no_target).all(), (no_replay, no_target)
     assert lab["q12"].reference("replay") is None
-    assert "without replay" in lab["q12"].reference("target_network")
+    wrong = lab["q12"].reference("target_network")
+    assert "without replay" in wrong and not any(ch.isdigit() for ch in wrong), wrong
     assert "expected one of" in lab["q12"].reference("both")
 
 

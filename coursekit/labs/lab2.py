@@ -643,31 +643,42 @@ def _():
 ABLATION = {"steps": 3000, "gamma": 0.9, "seeds": (0, 1, 2, 3, 4)}
 
 
-@functools.lru_cache(maxsize=4)
-def ablation_errors(replay: bool = True, target_network: bool = True) -> np.ndarray:
-    """max |V_net - V*| over the 4x3 states (no noise) for each seed of ``ABLATION``, DQN with
-    or without replay and the target network (otherwise the notebook's settings)."""
+#: The judge reruns the table's first two seeds only (about 7 s of CPU instead of 18 for every
+#: submission): without replay the error is 3-10 times that without the target network on
+#: every seed of the table, so two seeds give the table's answer.
+JUDGED_SEEDS = ABLATION["seeds"][:2]
+
+
+def ablation_errors(replay: bool = True, target_network: bool = True,
+                    seeds=ABLATION["seeds"]) -> np.ndarray:
+    """max |V_net - V*| over the 4x3 states (no noise) for each of ``seeds``, DQN with or
+    without replay and the target network (otherwise the notebook's settings, ``ABLATION``)."""
+    return np.array([_ablation_error(replay, target_network, seed) for seed in seeds])
+
+
+@functools.lru_cache(maxsize=32)
+def _ablation_error(replay: bool, target_network: bool, seed: int) -> float:
     world, gamma = robot_in_a_room(noise=0.0), ABLATION["gamma"]
     V_star = mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).V
-    return np.array([np.abs(dqn.dqn(world, ABLATION["steps"], gamma, replay=replay,
-                                    target_network=target_network, seed=seed).Q.max(axis=1)
-                            - V_star).max() for seed in ABLATION["seeds"]])
+    Q = dqn.dqn(world, ABLATION["steps"], gamma, replay=replay, target_network=target_network,
+                seed=seed).Q
+    return float(np.abs(Q.max(axis=1) - V_star).max())
 
 
 def _ablation_judge(answer):
     key, message = _choice(answer, ["replay", "target_network"])
     if message:
         return message
-    errors = {"replay": ablation_errors(replay=False).mean(),
-              "target_network": ablation_errors(target_network=False).mean()}
+    errors = {"replay": ablation_errors(replay=False, seeds=JUDGED_SEEDS).mean(),
+              "target_network": ablation_errors(target_network=False, seeds=JUDGED_SEEDS).mean()}
     worst = max(errors, key=errors.get)
     return None if key == worst else (
-        f"look at the table again: without replay max |V_net - V*| is {errors['replay']:.2f} "
-        f"on average, without the target network {errors['target_network']:.2f}")
+        "not what the table shows: compare the mean error of the row without replay with that "
+        "of the row without the target network")
 
 
 lab.question("q12", name="answer_most_needed", points=1, kind="value",
              title="Which device does the 4x3 world need most: replay or the target network?")(
     _ablation_judge)
 
-__all__ += ["ABLATION", "DQN_FORBID", "DQN_VALUE_TOL", "ablation_errors"]
+__all__ += ["ABLATION", "DQN_FORBID", "DQN_VALUE_TOL", "JUDGED_SEEDS", "ablation_errors"]
