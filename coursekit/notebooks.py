@@ -20,16 +20,10 @@ from __future__ import annotations
 
 import copy
 import re
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-# nbformat validates with jsonschema, which builds a whole RFC 3987 grammar (lark) at import
-# when the optional package rfc3987-syntax is installed, as JupyterLab's dependencies install
-# it: about 2 s of CPU in every process that reads a notebook, and each grading worker is one.
-# Notebooks never hold IRIs to check, so that optional import is declined.
-sys.modules.setdefault("rfc3987_syntax", None)
-import nbformat  # noqa: E402
+import nbformat
 
 __all__ = ["AssignError", "LabNotebook", "read_lab", "make_student_notebook", "assign"]
 

@@ -18,24 +18,10 @@ the student's kernel; calls of forbidden coursekit functions are seen by identit
 makes them; every answer crosses back as plain data and is judged here.
 """
 
-import importlib
+from coursekit.grading.assemble import assemble, load_lab, resolve_lab
+from coursekit.grading.batch import grade, student_ids
+from coursekit.grading.sandbox import GradeOptions, lab_views, sandbox_available
+from coursekit.grading.submission import grade_submission, student_id
 
-# The names below are imported on first use (PEP 562), not with the package: the harness
-# (``coursekit.grading.kernel``) is imported inside every student's kernel, and it must not
-# pay for nbformat and the grader's side, which it never uses.
-_HOMES = {"assemble": "assemble", "load_lab": "assemble", "resolve_lab": "assemble",
-          "grade": "batch", "student_ids": "batch",
-          "GradeOptions": "sandbox", "lab_views": "sandbox", "sandbox_available": "sandbox",
-          "grade_submission": "submission", "student_id": "submission"}
-
-__all__ = sorted(_HOMES)
-
-
-def __getattr__(name):
-    if name not in _HOMES:
-        raise AttributeError(f"module 'coursekit.grading' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"coursekit.grading.{_HOMES[name]}"), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_HOMES))
+__all__ = ["GradeOptions", "assemble", "grade", "grade_submission", "lab_views", "load_lab",
+           "resolve_lab", "sandbox_available", "student_id", "student_ids"]

@@ -32,7 +32,6 @@ import subprocess
 import sys
 import traceback
 
-import coursekit.notebooks  # noqa: F401  (nbformat, read without the IRI grammar; see there)
 from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
 
 MAX_RESTARTS = 8
