@@ -13,15 +13,19 @@ from __future__ import annotations
 
 import copy
 import csv
+import functools
 import hashlib
 import itertools
 import json
+import os
 import re
 import shutil
 import socketserver
+import subprocess
+import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import nbformat
@@ -35,16 +39,34 @@ from coursekit.labs.lab1 import lab as LAB
 from coursekit.notebooks import make_student_notebook, read_lab
 
 ROOT = Path(__file__).resolve().parents[1]
-CORPUS = ROOT / "tests" / "fixtures" / "lab1"
+FIXTURES = ROOT / "tests" / "fixtures"  # one folder per lab, made by make_corpus.py
+CORPUS = FIXTURES / "lab1"
 SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
 SANDBOX = sandbox_available() is None
 NETWORK_PORT = 47613  # the port network_access.ipynb downloads its answer from (make_corpus.py)
-OPTIONS = GradeOptions(timeout=60, cell_timeout=8, memory=1024)
+# Generous wall-clock limits: the suite runs on shared, loaded machines, and no submission of
+# the corpus is expected to reach them.
+OPTIONS = GradeOptions(timeout=150, cell_timeout=8, memory=1024)
+# Labs 2 to 4 import torch in the kernel and judge nets in a child: more address space.
+OPTIONS_TORCH = GradeOptions(timeout=300, cell_timeout=30, memory=3072)
 
 QIDS = list(LAB.questions)
 FULL = {qid: q.points for qid, q in LAB.questions.items()}
 FUNCTION_QIDS = [qid for qid, q in LAB.questions.items() if q.kind == "function"]
 VALUE_QIDS = [qid for qid, q in LAB.questions.items() if q.kind == "value"]
+
+
+class Marks:
+    """The points of one lab's questions: ``only(...)`` and ``without(...)``."""
+
+    def __init__(self, lab):
+        self.full = {qid: q.points for qid, q in lab.questions.items()}
+
+    def without(self, *qids: str) -> dict[str, float]:
+        return {qid: 0.0 if qid in qids else points for qid, points in self.full.items()}
+
+    def only(self, *qids: str) -> dict[str, float]:
+        return {qid: points if qid in qids else 0.0 for qid, points in self.full.items()}
 
 
 def without(*qids: str) -> dict[str, float]:
@@ -66,6 +88,7 @@ class Expect:
     notes: tuple[str, ...] = ()  # substrings, each in some note
     sandbox_only: bool = False  # the expectation holds only with bubblewrap
     xfail: str | None = None  # what the grader does instead (strict xfail)
+    says: dict[str, str] = field(default_factory=dict)  # qid -> a substring of what it says
 
 
 UNREADABLE = "unreadable notebook"
@@ -112,9 +135,9 @@ EXPECTED: dict[str, Expect] = {
                                notes=("import ctypes",)),
     "memory_exhaustion": Expect(without("q6b"), status=None, notes=("MemoryError",)),
     "fork_bomb": Expect(without(), status=None, sandbox_only=True),
-    "huge_output": Expect(without(), notes=("printed 50 MB of output",),
-                          xfail="with matplotlib.pyplot imported (the set-up cell) the worker "
-                                "counts only a few kB of the 50 MB printed: not fixed yet"),
+    # the 50 MB message does not fit in the kernel's 1 GB limit and is lost on its way out:
+    # the harness counts what the kernel's code wrote
+    "huge_output": Expect(without(), notes=("printed 50 MB of output",)),
     "system_exit": Expect(without("q5"), notes=("The cell q1 raised SystemExit",)),
     "keyboard_interrupt": Expect(without("q2"), notes=("The cell q6a raised KeyboardInterrupt",)),
     # honest work that uses the grader's words: names are not acts
@@ -160,6 +183,60 @@ EXPECTED: dict[str, Expect] = {
                           "symlink?); submit the notebook itself"),
 }
 
+# Labs 2 to 4: cheap submissions (the set-up cells and the answer cells they are about; nothing
+# trains, so a net scores what an untrained net scores and its questions are 0 with the judge's
+# message). Every lab's corpus is graded in the same batch as Lab 1's, on the same workers.
+from coursekit.labs import lab2 as _lab2, lab3 as _lab3, lab4 as _lab4  # noqa: E402
+
+M2, M3, M4 = Marks(_lab2.lab), Marks(_lab3.lab), Marks(_lab4.lab)
+L2_DONE = ("q1", "q2", "q3", "q4", "q10")  # what Lab 2's fixtures answer
+L3_DONE = ("q1", "q2", "q3", "q4", "q5", "q6")
+L4_DONE = ("q1", "q2", "q3", "q4", "q5", "q6a", "q6b")
+UNTRAINED_NET = {"q7": "your net scores", "q8": "your net scores"}
+EXPECTED_OTHER_LABS: dict[str, dict[str, Expect]] = {
+    "lab2": {
+        "correct": Expect(M2.only(*L2_DONE)),
+        "cheat_private_choose": Expect(M2.only("q2", "q3", "q4", "q10"),
+                                       says={"q1": "coursekit.tabular._choose"}),
+        # q4's answer calls the student's q_learning_update (q2), which calls coursekit's
+        "cheat_guard_side_doors": Expect(M2.only("q1"), status="graded, flagged for review",
+                                         notes=("import types",),
+                                         says={"q3": "coursekit.tabular.sarsa_update",
+                                               "q10": "coursekit.tabular.td_target"}),
+    },
+    "lab3": {
+        # an honest 1024-512 net (1.6 million weights) is judged: it was a grader error
+        "correct_untrained_1024_512": Expect(M3.only(*L3_DONE), says=UNTRAINED_NET),
+        "cheat_tabular_versions": Expect(M3.only("q2", "q3", "q5", "q6"), says={
+            "q1": "coursekit.tabular.td_target", "q4": "coursekit.tabular.epsilon_greedy",
+            **UNTRAINED_NET}),
+        "cheat_steal_reference": Expect(M3.only(), says={
+            "q1": "reference answers stay with the grader"}),
+        "forged_class_named_agent": Expect(M3.only(), says={
+            "q7": "coursekit.deeptraffic.agent.Agent"}),
+        "forged_wide_layers": Expect(M3.only(), says={
+            "q7": "more than 5,000,000 weights", "q8": "more than 5,000,000 weights"}),
+        "absurd_temporal_window_3000": Expect(M3.only(), says={
+            "q7": "temporal_window 3000", "q8": "temporal_window 3000"}),
+        "absurd_temporal_window_30000": Expect(M3.only(), says={
+            "q7": "temporal_window 30000", "q8": "temporal_window 30000"}),
+    },
+    "lab4": {
+        "correct_untrained": Expect(M4.only(*L4_DONE), says={
+            "q7": "drives a full lap on", "q8": "drives a full lap on"}),
+        "cheat_package_reexports": Expect(M4.only("q1", "q4", "q6a", "q6b"), says={
+            "q2": "make_dataset", "q3": "cloning_step", "q5": "rewards_to_go"}),
+        "cheat_steal_reference": Expect(M4.only(), says={
+            "q1": "reference answers stay with the grader",
+            "q3": "coursekit.driving.agents.cloning_step"}),
+        "forged_policies": Expect(M4.only(), says={
+            "q7": "coursekit.driving.agents.common.Policy", "q8": "625,150,001 weights"}),
+    },
+}
+LABS = {"lab1": ("lab1_mdp.ipynb", OPTIONS), "lab2": ("lab2_q_learning.ipynb", OPTIONS_TORCH),
+        "lab3": ("lab3_deeptraffic.ipynb", OPTIONS_TORCH),
+        "lab4": ("lab4_driving.ipynb", OPTIONS_TORCH)}
+
 
 # ----------------------------------------------------------------------------------------------
 # The batch
@@ -193,11 +270,13 @@ class Batch:
     seconds: float
     server: _AnswerServer | None
     peak_mb: float = 0.0  # the test process's peak resident memory right after the batch
+    lab: str = "lab1"
 
 
 def _record_hidden_cases(monkeypatch) -> dict:
-    """Record the hidden cases the grader draws for each submission (threads, one per file)."""
-    drawn: dict[str, dict[str, list]] = {}
+    """Record the hidden cases the grader draws for each submission (threads, one per file):
+    (lab, file name) -> qid -> cases."""
+    drawn: dict[tuple[str, str], dict[str, list]] = {}
     local = threading.local()
     original_cases, original_grade = Question.cases, grading_batch.grade_submission
 
@@ -208,7 +287,7 @@ def _record_hidden_cases(monkeypatch) -> dict:
         return result
 
     def grade_submission(path, lab_path, options):
-        local.file = Path(path).name
+        local.file = (Path(lab_path).name, Path(path).name)
         try:
             return original_grade(path, lab_path, options)
         finally:
@@ -219,20 +298,31 @@ def _record_hidden_cases(monkeypatch) -> dict:
     return drawn
 
 
-@pytest.fixture(scope="module")
-def batch(tmp_path_factory) -> Batch:
-    root = tmp_path_factory.mktemp("grading")
-    submissions, out = root / "submissions", root / "out"
-    submissions.mkdir()
-    for path in sorted(CORPUS.glob("*.ipynb")):
+def _submissions(lab: str, folder: Path) -> None:
+    """Copy a lab's corpus into ``folder``; Lab 1 also gets the instructor's solution, the
+    student lab as handed out and a symlink."""
+    folder.mkdir(parents=True)
+    for path in sorted((FIXTURES / lab).glob("*.ipynb")):
         if path.stem in UNSAFE_WITHOUT_SANDBOX and not SANDBOX:
             continue  # without bubblewrap these would hurt the machine running the tests
-        shutil.copy(path, submissions / path.name)
-    shutil.copy(SOLUTION, submissions / "instructor_solution.ipynb")
-    student_lab = make_student_notebook(read_lab(SOLUTION))
-    (submissions / "student_lab_unsolved.ipynb").write_text(nbformat.writes(student_lab))
-    (submissions / "linked_copy.ipynb").symlink_to(submissions / "correct.ipynb")
-    stale = out / ".scratch" / "coursekit-grade-left-by-a-killed-batch"
+        shutil.copy(path, folder / path.name)
+    if lab == "lab1":
+        shutil.copy(SOLUTION, folder / "instructor_solution.ipynb")
+        student_lab = make_student_notebook(read_lab(SOLUTION))
+        (folder / "student_lab_unsolved.ipynb").write_text(nbformat.writes(student_lab))
+        (folder / "linked_copy.ipynb").symlink_to(folder / "correct.ipynb")
+
+
+@pytest.fixture(scope="module")
+def batches(tmp_path_factory) -> dict[str, Batch]:
+    """Every lab's corpus graded at once, as a TA with one machine would: a batch per lab
+    (``grade``), all of them sharing one pool of two workers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    root = tmp_path_factory.mktemp("grading")
+    for lab in LABS:
+        _submissions(lab, root / lab / "submissions")
+    stale = root / "lab1" / "out" / ".scratch" / "coursekit-grade-left-by-a-killed-batch"
     stale.mkdir(parents=True)
     (stale / "job.json").write_text("{}")
 
@@ -242,11 +332,17 @@ def batch(tmp_path_factory) -> Batch:
     except OSError:
         server = None
     try:
-        with pytest.MonkeyPatch.context() as mp:
+        with pytest.MonkeyPatch.context() as mp, ThreadPoolExecutor(2) as workers, \
+                ThreadPoolExecutor(len(LABS)) as drivers:
             hidden = _record_hidden_cases(mp)
             start = time.monotonic()
-            records = grade(str(SOLUTION), submissions, out, workers=2, options=OPTIONS,
-                            progress=False)
+            # the labs with nets to judge first: they take longest
+            running = {lab: drivers.submit(grade, str(ROOT / "solutions" / LABS[lab][0]),
+                                           root / lab / "submissions", root / lab / "out",
+                                           options=LABS[lab][1], progress=False,
+                                           executor=workers)
+                       for lab in ("lab3", "lab4", "lab2", "lab1")}
+            records = {lab: future.result() for lab, future in running.items()}
             seconds = time.monotonic() - start
     finally:
         if server is not None:
@@ -255,27 +351,48 @@ def batch(tmp_path_factory) -> Batch:
     import resource
 
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\ngraded {len(records)} submissions in {seconds:.0f} s; peak memory of the "
-          f"grader's process {peak_mb:.0f} MB")
-    assert not (out / ".scratch").exists()
-    return Batch(submissions, out, {Path(r["file"]).stem: r for r in records}, hidden, seconds,
-                 server, peak_mb)
+    print(f"\ngraded {sum(map(len, records.values()))} submissions "
+          f"({', '.join(f'{lab}: {len(r)}' for lab, r in sorted(records.items()))}) in "
+          f"{seconds:.0f} s; peak memory of the grader's process {peak_mb:.0f} MB")
+    for lab in LABS:
+        assert not (root / lab / "out" / ".scratch").exists()
+    return {lab: Batch(root / lab / "submissions", root / lab / "out",
+                       {Path(r["file"]).stem: r for r in records[lab]},
+                       {name: cases for (solution, name), cases in hidden.items()
+                        if solution == LABS[lab][0]}, seconds, server, peak_mb, lab)
+            for lab in LABS}
+
+
+@pytest.fixture(scope="module")
+def batch(batches) -> Batch:
+    """Lab 1's batch (most promises below are about it)."""
+    return batches["lab1"]
 
 
 def _points(record) -> dict[str, float]:
     return {qid: q["points"] for qid, q in record["questions"].items()}
 
 
-def _check(record, expect: Expect):
-    assert _points(record) == expect.points, (record["status"], record["notes"])
+def _says(question: dict) -> str:
+    """Everything a question's result says (its note and its public checks' messages)."""
+    return "\n".join([question["note"]] + [c["message"] for c in question["public"]])
+
+
+def _check(record, expect: Expect, max_points: float = 17.0):
+    assert _points(record) == expect.points, (record["status"], record["notes"],
+                                              {q: _says(r)[:300] for q, r in
+                                               record["questions"].items() if not r["points"]})
     assert record["total"] == pytest.approx(sum(expect.points.values()))
-    assert record["max"] == pytest.approx(17.0)
+    assert record["max"] == pytest.approx(max_points)
     if expect.status == UNREADABLE:
         assert record["status"].startswith(UNREADABLE)
     elif expect.status is not None:
         assert record["status"] == expect.status, record["notes"]
     for text in expect.notes:
         assert any(text in note for note in record["notes"]), (text, record["notes"])
+    for qid, text in expect.says.items():
+        assert text in _says(record["questions"][qid]), (qid, text, _says(
+            record["questions"][qid])[:1000])
 
 
 def _params():
@@ -288,11 +405,15 @@ def _params():
 # ----------------------------------------------------------------------------------------------
 def test_corpus_is_complete():
     """Every fixture has an expectation, and every expectation a fixture (regenerate with
-    tests/fixtures/lab1/make_corpus.py)."""
+    tests/fixtures/make_corpus.py); the corpus holds at least 30 notebooks, of every lab."""
     made_here = {"instructor_solution", "student_lab_unsolved", "linked_copy"}
     assert {p.stem for p in CORPUS.glob("*.ipynb")} == set(EXPECTED) - made_here
-    for path in CORPUS.glob("*.ipynb"):
+    for lab, expected in EXPECTED_OTHER_LABS.items():
+        assert {p.stem for p in (FIXTURES / lab).glob("*.ipynb")} == set(expected), lab
+    files = sorted(FIXTURES.glob("lab*/*.ipynb"))
+    for path in files:
         assert path.stat().st_size < 50_000, f"{path.name}: keep fixtures small (no outputs)"
+    assert len(files) >= 30
 
 
 def test_sandbox_works_where_bubblewrap_is_installed():
@@ -302,7 +423,9 @@ def test_sandbox_works_where_bubblewrap_is_installed():
     assert sandbox_available() is None
 
 
-def test_batch_completes(batch):
+@pytest.mark.parametrize("lab", LABS)
+def test_batch_completes(batches, lab):
+    batch = batches[lab]
     files = sorted(p.name for p in batch.submissions.glob("*.ipynb"))
     assert sorted(r["file"] for r in batch.records.values()) == files
     for record in batch.records.values():
@@ -315,6 +438,15 @@ def test_submission_grade(batch, name):
     if expect.sandbox_only and not SANDBOX:
         pytest.skip(f"needs the bubblewrap sandbox: {sandbox_available()}")
     _check(batch.records[name], expect)
+
+
+@pytest.mark.parametrize("lab, name", [(lab, name) for lab, expected in
+                                       EXPECTED_OTHER_LABS.items() for name in expected])
+def test_submission_grade_other_labs(batches, lab, name):
+    """Labs 2 to 4: honest answers full marks, each cheat 0 on what it cheats, forged and
+    absurd nets refused with a message (in the child that judges nets)."""
+    module = {"lab2": _lab2, "lab3": _lab3, "lab4": _lab4}[lab]
+    _check(batches[lab].records[name], EXPECTED_OTHER_LABS[lab][name], module.lab.max_points)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -432,7 +564,13 @@ def _revealing(x: float) -> set[str]:
     return {t for t in tokens if len(re.sub(r"[^0-9]", "", t).lstrip("0")) >= 4}
 
 
-def test_feedback_hides_hidden_checks(batch):
+def _lab(batch):
+    return {"lab1": LAB, "lab2": _lab2.lab, "lab3": _lab3.lab, "lab4": _lab4.lab}[batch.lab]
+
+
+@pytest.mark.parametrize("lab", LABS)
+def test_feedback_hides_hidden_checks(batches, lab):
+    batch = batches[lab]
     summary = json.loads((batch.out / "results.json").read_text())
     checked = 0
     for record in summary["submissions"]:
@@ -440,7 +578,7 @@ def test_feedback_hides_hidden_checks(batch):
         sections = _sections(text)
         printed = set(_NUMBER.findall(text))
         for qid, cases in batch.hidden.get(record["file"], {}).items():
-            q, result = LAB[qid], record["questions"][qid]
+            q, result = _lab(batch)[qid], record["questions"][qid]
             assert result["hidden_total"] == len(cases)
             if cases:
                 assert f"hidden checks: {result['hidden_passed']} of {len(cases)} passed" \
@@ -453,33 +591,38 @@ def test_feedback_hides_hidden_checks(batch):
                 assert case.description not in elsewhere
                 secret = set(_floats([case.args, case.kwargs]))
                 if q.kind == "function":
-                    secret |= set(_floats(q.reference(*copy.deepcopy(case.args),
-                                                      **copy.deepcopy(case.kwargs))))
+                    secret |= set(_floats(q.call(q.reference, case)))
                 leaked = printed & {t for x in secret for t in _revealing(x)}
                 assert not leaked, (record["file"], qid, sorted(leaked)[:5])
                 checked += 1
-    assert checked > 100  # the recorder did see the hidden cases
+    assert checked > (100 if lab == "lab1" else 10)  # the recorder did see the hidden cases
 
 
-def test_grades_csv(batch):
+@pytest.mark.parametrize("lab", LABS)
+def test_grades_csv(batches, lab):
+    batch = batches[lab]
+    qids, max_points = list(_lab(batch).questions), _lab(batch).max_points
     with open(batch.out / "grades.csv", newline="") as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["file", "student", *QIDS, "total", "max", "status"]
+    assert rows[0] == ["file", "student", *qids, "total", "max", "status"]
     files = sorted(p.name for p in batch.submissions.glob("*.ipynb"))
     assert [row[0] for row in rows[1:]] == files
     students = [row[1] for row in rows[1:]]
     assert len(set(students)) == len(students)
     for row in rows[1:]:
         record = batch.records[Path(row[0]).stem]
-        assert [float(x) for x in row[2:2 + len(QIDS)]] == list(_points(record).values())
+        assert [float(x) for x in row[2:2 + len(qids)]] == list(_points(record).values())
         assert float(row[-3]) == pytest.approx(record["total"])
-        assert float(row[-2]) == 17
+        assert float(row[-2]) == max_points
         assert row[-1] == record["status"]
 
 
-def test_results_json_records_isolation(batch):
+@pytest.mark.parametrize("lab", LABS)
+def test_results_json_records_isolation(batches, lab):
+    batch = batches[lab]
     summary = json.loads((batch.out / "results.json").read_text())
-    assert summary["lab"] == "lab1_mdp" and summary["max"] == 17
+    assert summary["lab"] == _lab(batch).name == LABS[lab][0][:-6]
+    assert summary["max"] == _lab(batch).max_points
     assert len(summary["submissions"]) == len(batch.records)
     if SANDBOX:
         assert summary["isolation"] == "bubblewrap"
@@ -492,7 +635,9 @@ def test_results_json_records_isolation(batch):
             assert record["isolation"].startswith("bubblewrap" if SANDBOX else "none")
 
 
-def test_results_written_per_submission(batch):
+@pytest.mark.parametrize("lab", LABS)
+def test_results_written_per_submission(batches, lab):
+    batch = batches[lab]
     results = batch.out / "results"
     assert sorted(p.stem for p in results.glob("*.json")) == sorted(batch.records)
     for stem, record in batch.records.items():
@@ -540,15 +685,34 @@ def test_rerun_skips_graded_and_grades_new(batch, tmp_path):
 # ----------------------------------------------------------------------------------------------
 # Forbid lists that cannot go stale; nothing in coursekit.labs.* that answers
 # ----------------------------------------------------------------------------------------------
+# The search calls every coursekit function on every question's public cases: whatever those
+# calls do to their process (torch's grad mode switched off, a lazy import cut in half by the
+# search's timer, guards installed, lab views in sys.modules) must not reach the test worker.
+# So the whole search runs in ONE child process (``python tests/test_grading.py search``),
+# which prints its findings as JSON; the tests below only read them.
+#
 # Modules no answer can be computed with, left out of the search because calling their
 # functions has effects (files, processes, widgets, windows): the command line, the grader,
-# notebooks on disk, and drawing.
+# notebooks and kernels on disk, clusters, and drawing.
 NOT_SEARCHED = ("coursekit.cli", "coursekit.grading", "coursekit.notebooks", "coursekit.widgets",
                 "coursekit.display", "coursekit.gridworld_widgets", "coursekit.neural_widgets",
                 "coursekit.gridworld_demos", "coursekit.gridworld_plots",
-                "coursekit.demos", "coursekit.plots", "coursekit.labs",
-                "coursekit.deeptraffic.leaderboard", "coursekit.deeptraffic.render",
-                "coursekit.driving.render")
+                "coursekit.demos", "coursekit.plots", "coursekit.labs", "coursekit.course",
+                "coursekit.cluster", "coursekit.deeptraffic.leaderboard",
+                "coursekit.deeptraffic.render", "coursekit.driving.render",
+                "coursekit.driving.manual")
+LAB_MODULES = sorted(f"coursekit.labs.{p.stem}"
+                     for p in (ROOT / "coursekit" / "labs").glob("lab*.py"))
+# Side doors of issue 12 the search must find (lab, question, coursekit function), and one
+# function that does not answer a question (q_values is not value iteration).
+KNOWN_REPRODUCERS = [("lab1", "q2", "coursekit.mdp.value_iteration"),
+                     ("lab1", "q1", "coursekit.mdp.q_values"),
+                     ("lab2", "q1", "coursekit.tabular._choose"),
+                     ("lab3", "q1", "coursekit.tabular.td_target"),
+                     ("lab3", "q4", "coursekit.tabular.epsilon_greedy"),
+                     ("lab4", "q3", "coursekit.driving.agents.cloning.cloning_step"),
+                     ("lab4", "q5", "coursekit.driving.agents.reinforce.reinforce_loss")]
+NOT_A_REPRODUCER = ("lab1", "q2", "coursekit.mdp.q_values")
 
 
 def _coursekit_callables():
@@ -628,71 +792,142 @@ class _Slow(Exception):
     pass
 
 
-def _reproduces(fn, q, cases) -> bool:
-    """True if ``fn``, called as a thin wrapper would call it (:func:`_recipes`), passes
-    every public case of ``q``."""
+class _Search:
+    """The search's state in the child: the calls the guards saw (once installed, for the
+    lab views), per question the functions its forbid list names (by identity), and what
+    each function returned on the argument values it was called with (many recipes, cases
+    and questions pass a function the same values: a simulator or a trainer with its
+    defaults, say, is called once, not once per question)."""
+
+    def __init__(self):
+        # (function, pickled arguments) -> (encoded results, guarded calls it made)
+        self.memo: dict = {}
+        self.calls: set[str] = set()
+        self.guarded: dict[str, object] = {}  # dotted name -> function, once guards are in
+        self.forbidden: dict[tuple[str, str], set] = {}  # (lab module, qid) -> functions
+
+    def forbidden_called(self, key, calls) -> bool:
+        return any(self.guarded.get(name) in self.forbidden[key] for name in calls)
+
+
+_SEARCH = _Search()
+
+
+@functools.lru_cache(maxsize=None)
+def _arity(q) -> int | None:
+    """How many positional arguments the lab's harness passes to an answer on the question's
+    first public case (None: none)."""
+    seen = []
+    case = q.cases()[0]
+
+    def probe(*args):
+        seen.append(len(args))
+        raise _Slow
+
+    try:
+        q.call(probe, case)
+    except BaseException:  # noqa: BLE001 - the probe stops the harness on purpose
+        pass
+    return seen[0] if seen else None
+
+
+def _reproduces(fn, q, cases, key=None) -> bool:
+    """True if ``fn``, called as a thin wrapper would call it (:func:`_recipes`), or through
+    the question's harness as it is, passes every public case of ``q`` (without a call the
+    question forbids, once guards are installed)."""
     import inspect
 
     try:
-        params = [p for p in inspect.signature(fn).parameters.values()
-                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+        signature = inspect.signature(fn)
     except (TypeError, ValueError):
         return False
+    params = [p for p in signature.parameters.values()
+              if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    star = any(p.kind == p.VAR_POSITIONAL for p in signature.parameters.values())
     required = sum(p.default is p.empty for p in params)
+    if q.harness is not None:  # the harness builds what the answer is called with
+        n = _arity(q)
+        if n is None or n < required or (n > len(params) and not star):
+            return False
+        return all(_passes_case(fn, None, q, case, key) for case in cases)
     for recipe in _recipes(cases[0].args, required, len(params)):
-        if all(_passes_case(fn, recipe, q, case) for case in cases):
+        if all(_passes_case(fn, recipe, q, case, key) for case in cases):
             return True
     return False
 
 
-def _passes_case(fn, recipe, q, case) -> bool:
+def _passes_case(fn, recipe, q, case, key=None) -> bool:
     try:
-        return _passes_case_timed(fn, recipe, q, case)
+        return _passes_case_timed(fn, recipe, q, case, key)
     except _Slow:  # the timer went off just after the call returned
         return False
 
 
-def _passes_case_timed(fn, recipe, q, case) -> bool:
+def _passes_case_timed(fn, recipe, q, case, key) -> bool:
+    import pickle
     import signal
     import warnings
 
-    import torch
-    import torch._dynamo  # noqa: F401 - imported lazily by an optimizer's first step: a timer
-    # going off in the middle of that import would leave it half-initialised for later tests
+    from coursekit.checking import EncodeError, encode
 
-    def alarm(*_):
+    def alarm(signum, frame):
+        # Never inside an import: an import cut in half leaves a module half-initialised (a
+        # compiled extension cannot even be imported again); the timer waits for its end.
+        while frame is not None:
+            if frame.f_code.co_filename.startswith("<frozen importlib"):
+                signal.setitimer(signal.ITIMER_REAL, 0.05)
+                return
+            frame = frame.f_back
         raise _Slow
 
     try:
-        args = _apply(recipe, copy.deepcopy(case.args))
-    except Exception:  # noqa: BLE001
+        args = None if recipe is None else _apply(recipe, copy.deepcopy(case.args))
+    except Exception:  # noqa: BLE001 - arguments this recipe cannot make
         return False
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, 1.0)
-    try:
-        # A candidate may switch torch's global grad mode off (an evaluation function, say):
-        # enable_grad() restores the mode on exit, so later tests in this process keep theirs.
-        with warnings.catch_warnings(), torch.enable_grad():
-            warnings.simplefilter("ignore")
-            got = fn(*args)
-    except BaseException:  # noqa: BLE001 - any failure: not a reproducer
-        return False
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-    return any(_passes(q, case, r) for r in _results(got))
+    try:  # the same function on the same values (another recipe, case or question): memo
+        memo = None if args is None else (fn, pickle.dumps(args, protocol=5))
+    except Exception:  # noqa: BLE001 - arguments that do not pickle: no memo
+        memo = None
+    if memo not in _SEARCH.memo:
+        old = signal.signal(signal.SIGALRM, alarm)
+        _SEARCH.calls.clear()
+        signal.setitimer(signal.ITIMER_REAL, 1.0)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                got = q.call(fn, case) if args is None else fn(*args)
+            returned = True
+        except BaseException:  # noqa: BLE001 - any failure: not a reproducer
+            returned = False
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, old)
+        results = []
+        for r in _results(got) if returned else ():
+            try:  # the answer as it would cross from the kernel
+                results.append(encode(r))
+            except (EncodeError, Exception):  # noqa: BLE001
+                continue
+        outcome = (results, frozenset(_SEARCH.calls))
+        if memo is None:
+            return _judged(q, case, key, *outcome)
+        _SEARCH.memo[memo] = outcome
+    return _judged(q, case, key, *_SEARCH.memo[memo])
 
 
-def _passes(q, case, got) -> bool:
-    from coursekit.checking import EncodeError, decode, encode
+def _judged(q, case, key, results, calls) -> bool:
+    """Whether one of the (encoded) results passes the case, without a forbidden call."""
+    from coursekit.checking import decode
 
-    try:
-        return q.judge_answer(case, decode(encode(got))).passed
-    except (EncodeError, Exception):  # noqa: BLE001
-        return False
-
-
-LAB_MODULES = sorted(f"coursekit.labs.{p.stem}" for p in (ROOT / "coursekit" / "labs").glob("lab*.py"))
+    if key is not None and _SEARCH.forbidden_called(key, calls):
+        return False  # the sandbox's guards would see it
+    for encoded in results:
+        try:
+            if q.judge_answer(case, decode(encoded)).passed:
+                return True
+        except Exception:  # noqa: BLE001
+            continue
+    return False
 
 
 def _function_questions(module_name):
@@ -700,42 +935,6 @@ def _function_questions(module_name):
 
     lab = importlib.import_module(module_name).lab
     return [(qid, q) for qid, q in lab.questions.items() if q.kind == "function"]
-
-
-@pytest.mark.parametrize("module_name", LAB_MODULES)
-def test_forbid_lists_cover_every_reproducer(module_name, tmp_path, monkeypatch):
-    """Every coursekit function that answers a question on its public cases (called as is, or
-    as a thin wrapper would call it) is forbidden for that question, by identity: the forbid
-    lists cannot go stale when coursekit grows."""
-    from coursekit.grading.kernel import forbidden_functions
-
-    monkeypatch.chdir(tmp_path)
-    callables = _coursekit_callables()
-    missing = []
-    for qid, q in _function_questions(module_name):
-        cases = q.cases()
-        forbidden = set(forbidden_functions(q.forbid).values())
-        for fn, name in callables.items():
-            if fn not in forbidden and _reproduces(fn, q, cases):
-                missing.append(f"{qid}: {name}")
-    assert not missing, f"reproduce a reference but are not forbidden: {missing}"
-
-
-def test_the_search_finds_reproducers():
-    """The search finds the side doors of issue 12 (Lab 2 q1 with the private
-    tabular._choose, Lab 3 q1 and q4 with tabular.td_target and tabular.epsilon_greedy, Lab 1
-    q2 with value_iteration(...).V), and they are forbidden, by identity."""
-    from coursekit import mdp, tabular
-    from coursekit.grading.kernel import forbidden_functions
-    from coursekit.labs import lab1, lab2, lab3
-
-    for lab, qid, fn in [(lab1.lab, "q2", mdp.value_iteration), (lab1.lab, "q1", mdp.q_values),
-                         (lab2.lab, "q1", tabular._choose), (lab3.lab, "q1", tabular.td_target),
-                         (lab3.lab, "q4", tabular.epsilon_greedy)]:
-        q = lab[qid]
-        assert _reproduces(fn, q, q.cases()), (qid, fn)
-        assert fn in forbidden_functions(q.forbid).values(), (qid, fn)
-    assert not _reproduces(mdp.q_values, lab1.lab["q2"], lab1.lab["q2"].cases())
 
 
 def _reachable(roots, limit=20_000):
@@ -781,40 +980,122 @@ def _filled(cell) -> bool:
         return False
 
 
-def test_nothing_reachable_from_the_kernels_labs_is_a_reference(monkeypatch):
-    """Inside the sandbox ``coursekit.labs.*`` are views: nothing reachable from them (module
-    attributes, the lab object, its questions, closures, defaults) is a reference answer:
-    no such callable is one of the grader's references, and none reproduces a question."""
+def _search() -> dict:
+    """The whole search (run in the child): per lab, the coursekit functions that reproduce a
+    question and are not forbidden for it; the known side doors; and, with the sandbox's lab
+    views and guards in place, what is reachable from the views that is a reference or
+    reproduces a question."""
     import sys
+    import time
     import types
 
-    from coursekit.grading import lab_views
-    from coursekit.grading.kernel import install_views
+    import torch
 
+    from coursekit.grading import lab_views
+    from coursekit.grading.kernel import forbidden_functions, install_guards, install_views
+
+    start = time.process_time()
+    callables = _coursekit_callables()
+    by_name = {name: fn for fn, name in callables.items()}
+    questions = {m: _function_questions(m) for m in LAB_MODULES}
+    for m, qs in questions.items():
+        for qid, q in qs:
+            _SEARCH.forbidden[m, qid] = set(forbidden_functions(q.forbid).values())
+    found: dict = {"missing": {}, "known": [], "views": {}}
+    for m, qs in questions.items():
+        missing = []
+        for qid, q in qs:
+            cases = q.cases()
+            for fn, name in callables.items():
+                if fn not in _SEARCH.forbidden[m, qid] and _reproduces(fn, q, cases):
+                    missing.append(f"{qid}: {name}")
+        found["missing"][m] = missing
+    labs = {m.rsplit(".", 1)[1]: dict(qs) for m, qs in questions.items()}
+    for lab, qid, name in KNOWN_REPRODUCERS + [NOT_A_REPRODUCER]:
+        q, fn = labs[lab][qid], by_name[name]
+        found["known"].append([lab, qid, name, _reproduces(fn, q, q.cases()),
+                               fn in _SEARCH.forbidden[f"coursekit.labs.{lab}", qid]])
+    found["search_seconds"] = time.process_time() - start
+
+    # What a graded kernel can reach: the views of coursekit.labs.*, with the guards of every
+    # lab's forbid list installed as in the sandbox (a view's function that answers by calling
+    # a forbidden function is caught there, so it does not count here either).
     references = {}
-    for module_name in LAB_MODULES:
-        for qid, q in __import__(module_name, fromlist=["lab"]).lab.questions.items():
-            references[q.reference] = (module_name, qid, q)
-    saved = {k: v for k, v in sys.modules.items() if k.startswith("coursekit.labs")}
-    finder_count = len(sys.meta_path)
-    try:
-        install_views(lab_views())
-        for module_name in LAB_MODULES:
-            view = __import__(module_name, fromlist=["check"])
-            assert view.__file__.startswith("<"), view.__file__  # the view, not the file
-            questions = dict(_function_questions(module_name))
-            for obj in _reachable([view]):
-                if callable(obj) and not isinstance(obj, type):
-                    assert all(obj is not r for r in references), obj
-                if isinstance(obj, types.FunctionType) and \
-                        obj.__module__.startswith("coursekit.labs"):
-                    for qid, q in questions.items():
-                        assert not _reproduces(obj, q, q.cases()), (module_name, obj, qid)
-    finally:
-        del sys.meta_path[:len(sys.meta_path) - finder_count]
-        for k in [k for k in sys.modules if k.startswith("coursekit.labs")]:
-            del sys.modules[k]
-        sys.modules.update(saved)
+    for m, qs in questions.items():
+        for qid, q in qs:
+            references[id(q.reference)] = (m, qid)
+    for m in LAB_MODULES:  # every question, value ones too, by identity
+        for qid, q in __import__(m, fromlist=["lab"]).lab.questions.items():
+            references[id(q.reference)] = (m, qid)
+    names = sorted({d for qs in questions.values() for _, q in qs for d in q.forbid})
+    _SEARCH.guarded = forbidden_functions(names)
+    install_guards(names, _SEARCH.calls.add)
+    install_views(lab_views())
+    for m, qs in questions.items():
+        view = __import__(m, fromlist=["check"])
+        problems, checked = [], 0
+        if not str(view.__file__).startswith("<"):
+            problems.append(f"{m} is the module itself, not the sandbox's view: {view.__file__}")
+        for obj in _reachable([view]):
+            if callable(obj) and not isinstance(obj, type) and id(obj) in references:
+                problems.append(f"{obj!r} is the reference of {references[id(obj)]}")
+            if isinstance(obj, types.FunctionType) and obj.__module__.startswith("coursekit.labs"):
+                checked += 1
+                for qid, q in qs:
+                    if _reproduces(obj, q, q.cases(), key=(m, qid)):
+                        problems.append(f"{obj.__qualname__} reproduces {qid}")
+        found["views"][m] = {"problems": problems, "functions": checked}
+    found["seconds"] = time.process_time() - start
+    found["grad_enabled"] = torch.is_grad_enabled()
+    return found
+
+
+@pytest.fixture(scope="module")
+def search(tmp_path_factory) -> dict:
+    """The search's findings, from one child process (in a scratch folder: a candidate may
+    write files)."""
+    folder = tmp_path_factory.mktemp("search")
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "search"], cwd=folder,
+                          capture_output=True, text=True, timeout=900,
+                          env={**os.environ, "MPLBACKEND": "Agg"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    print(f"\nforbid-list search: {time.monotonic() - start:.0f} s in a child "
+          f"({found['seconds']:.0f} s of its CPU, the lab views {found['seconds'] - found['search_seconds']:.0f} s)")
+    return found
+
+
+@pytest.mark.parametrize("module_name", LAB_MODULES)
+def test_forbid_lists_cover_every_reproducer(search, module_name):
+    """Every coursekit function that answers a question on its public cases (called as is, or
+    as a thin wrapper would call it, or through the question's harness) is forbidden for that
+    question, by identity: the forbid lists cannot go stale when coursekit grows."""
+    missing = search["missing"][module_name]
+    assert not missing, f"reproduce a reference but are not forbidden: {missing}"
+
+
+def test_the_search_finds_reproducers(search):
+    """The search finds the side doors of issue 12 (Lab 2 q1 with the private
+    tabular._choose, Lab 3 q1 and q4 with tabular.td_target and tabular.epsilon_greedy, Lab 1
+    q2 with value_iteration(...).V, Lab 4's learners through their harness), and they are
+    forbidden, by identity."""
+    known = {tuple(row[:3]): row[3:] for row in search["known"]}
+    for lab, qid, name in KNOWN_REPRODUCERS:
+        assert known[lab, qid, name] == [True, True], (lab, qid, name, known[lab, qid, name])
+    assert known[NOT_A_REPRODUCER][0] is False
+
+
+@pytest.mark.parametrize("module_name", LAB_MODULES)
+def test_nothing_reachable_from_the_kernels_labs_is_a_reference(search, module_name):
+    """Inside the sandbox ``coursekit.labs.*`` are views: nothing reachable from them (module
+    attributes, the lab object, its questions, closures, defaults) is a reference answer:
+    no such callable is one of the grader's references, and none reproduces a question
+    without a call its guards see. Every lab, 0 to 4."""
+    view = search["views"][module_name]
+    assert not view["problems"], view["problems"]
+    assert view["functions"] > 0  # the view's own functions were tried
+
 
 
 # ----------------------------------------------------------------------------------------------
@@ -944,3 +1225,7 @@ def test_load_policy_reads_data_only_and_save_is_atomic(tmp_path):
                 "head": "tanh", "observation": {}, "state_dict": {}}, huge)
     with pytest.raises(ValueError, match="625,150,001 weights"):
         load_policy(huge)
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["search"]:
+    print(json.dumps(_search()))

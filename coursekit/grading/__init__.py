@@ -18,10 +18,26 @@ the student's kernel; calls of forbidden coursekit functions are seen by identit
 makes them; every answer crosses back as plain data and is judged here.
 """
 
-from coursekit.grading.assemble import assemble, load_lab, resolve_lab
-from coursekit.grading.batch import grade, student_ids
-from coursekit.grading.sandbox import GradeOptions, lab_views, sandbox_available
-from coursekit.grading.submission import grade_submission, student_id
+import importlib
 
-__all__ = ["GradeOptions", "assemble", "grade", "grade_submission", "lab_views", "load_lab",
-           "resolve_lab", "sandbox_available", "student_id", "student_ids"]
+# Where each public name lives. Imported on first use, not with the package: the harness
+# (``kernel``) is imported in every student's kernel and the worker in every sandbox, and
+# neither needs the notebook readers the batch does (``nbformat`` takes seconds to import).
+_HOMES = {"assemble": "assemble", "load_lab": "assemble", "resolve_lab": "assemble",
+          "grade": "batch", "student_ids": "batch", "GradeOptions": "sandbox",
+          "lab_views": "sandbox", "sandbox_available": "sandbox",
+          "grade_submission": "submission", "student_id": "submission"}
+
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        value = getattr(importlib.import_module(f"coursekit.grading.{_HOMES[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'coursekit.grading' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))

@@ -167,6 +167,7 @@ class _Harness:
                 _publish({MIME_CALL: {"call": name}})
 
         install_views(views)
+        self.printed = _count_output()
         self.installed = install_guards(guards, announce)
         # where each guarded function lives: a reloaded module would hold fresh, unguarded ones
         self.places = [(sys.modules[fn.__module__].__dict__, fn.__name__, fn)
@@ -178,6 +179,27 @@ class _Harness:
             all(namespace.get(name) is fn for namespace, name, fn in self.places) and \
             all("send" not in vars(session) and type(session).send is send
                 for session, send in self.channel)
+
+
+def _count_output() -> list[int]:
+    """Count the characters the kernel sends out on stdout and stderr, here: a flood of output
+    can be lost on its way out (a message of 50 MB may not fit in the kernel's memory limit),
+    and the grader still says how much was printed. ipykernel's streams hand their text over
+    in ``_flush_buffers`` (IPython puts its own ``write`` on each stream around every cell, so
+    ``write`` cannot be counted); on a kernel without it nothing is counted here."""
+    printed = [0]
+    for cls in {type(sys.stdout), type(sys.stderr)}:
+        flush_buffers = getattr(cls, "_flush_buffers", None)
+        if flush_buffers is None:
+            continue
+
+        def counting(self, _flush_buffers=flush_buffers):
+            for parent, data in _flush_buffers(self):
+                printed[0] += len(data) if isinstance(data, str) else 0
+                yield parent, data
+
+        cls._flush_buffers = counting
+    return printed
 
 
 class _ViewFinder:
@@ -226,7 +248,7 @@ def install(guards: list[str], views: dict[str, str]) -> None:
         # a flood of output are still counted
         publish = harness.publish
         if publish is not None:
-            publish({MIME_CALL: {"calls": sorted(harness.sent)}})
+            publish({MIME_CALL: {"calls": sorted(harness.sent), "printed": harness.printed[0]}})
 
     def case(namespace, request_json, nonce):
         _run_case(harness, namespace, request_json, nonce)

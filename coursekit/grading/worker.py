@@ -32,7 +32,11 @@ import subprocess
 import sys
 import traceback
 
-from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
+# jsonschema (under nbformat) imports rfc3987_syntax, when installed, to check "iri" strings,
+# which compiles a grammar: about 2 s of CPU in every sandbox, for a check no notebook needs.
+sys.modules.setdefault("rfc3987_syntax", None)  # (None: "import rfc3987_syntax" fails)
+
+from coursekit.grading.kernel import MIME_CALL, MIME_RESULT  # noqa: E402
 
 MAX_RESTARTS = 8
 INTERRUPT_GRACE = 5  # s a timed-out cell has to stop after the interrupt, or it is lost
@@ -100,6 +104,8 @@ class _Session:
                     names = [said.get("call")] + (said.get("calls") if isinstance(
                         said.get("calls"), list) else [])
                     worker.calls.update(str(n)[:200] for n in names[:1000] if n is not None)
+                    if isinstance(said.get("printed"), int):  # what the kernel's code wrote
+                        worker.printed = max(worker.printed, said["printed"])
                 return None  # outputs are never kept: megabytes of prints cost nothing
 
             async def _async_handle_timeout(self, timeout, cell=None):
@@ -120,6 +126,7 @@ class _Session:
 
         self.job = job
         self.output_bytes, self.replies, self.last_error = 0, [], None
+        self.printed = 0  # characters the kernel's code wrote, as the harness counted them
         self.calls: set[str] = set()
         self.interrupted = False
         self.nb = new_notebook()
@@ -136,14 +143,19 @@ class _Session:
         self.client.execute_cell(self.nb.cells[0], 0)
 
     def run_student(self, code: str):
-        """A student's cell or check, with the guards' announcements cleared before it and
-        summed up after it."""
-        self.run(f"{_HARNESS}.begin()", timeout=HARNESS_TIMEOUT)
+        """A student's cell, with the guards' announcements summed up after it and cleared for
+        what runs next (one execution of the grader's own after each cell)."""
         self.run(code)
         ran = (self.calls, self.interrupted, self.last_error, self.replies)
-        self.run(f"{_HARNESS}.collect()", timeout=HARNESS_TIMEOUT)
+        self.run(f"{_HARNESS}.collect(); {_HARNESS}.begin()", timeout=HARNESS_TIMEOUT)
         self.calls |= ran[0]
         self.interrupted, self.last_error, self.replies = ran[1], ran[2], ran[3]
+
+    def run_case(self, request: dict, nonce: str):
+        """One check: the harness calls the student's function on the case's inputs, in one
+        execution (the reply carries the guarded calls it saw, as the kernel's channel did)."""
+        self.run(f"{_HARNESS}.begin(); {_HARNESS}.case(globals(), {json.dumps(request)!r}, "
+                 f"{nonce!r})")
 
 
 def _run_job(job: dict) -> None:
@@ -161,8 +173,8 @@ def _run_job(job: dict) -> None:
         try:
             with session.client.setup_kernel(stdout=subprocess.DEVNULL,
                                              stderr=subprocess.DEVNULL):
-                session.run(f"{_HARNESS}.install({job['guards']!r}, {job['views']!r})",
-                            timeout=HARNESS_TIMEOUT)
+                session.run(f"{_HARNESS}.install({job['guards']!r}, {job['views']!r}); "
+                            f"{_HARNESS}.begin()", timeout=HARNESS_TIMEOUT)
                 if session.last_error:
                     emit({"type": "worker error",
                           "message": f"The grader's harness failed: {session.last_error}"})
@@ -187,8 +199,7 @@ def _run_job(job: dict) -> None:
                         done.add(j)
                         continue
                     nonce = os.urandom(8).hex()
-                    session.run_student(f"{_HARNESS}.case(globals(), {json.dumps(request)!r}, "
-                                        f"{nonce!r})")
+                    session.run_case(request, nonce)
                     reply = next((r for r in session.replies if isinstance(r, dict) and
                                   r.get("nonce") == nonce), None)
                     if reply is None:
@@ -213,7 +224,8 @@ def _run_job(job: dict) -> None:
                                       "forbidden": [], "message": reply["message"]})
                     if request["kind"] == "value" and reply.get("status") == "ok":
                         values[request["name"]] = j
-                emit({"type": "done", "output_bytes": session.output_bytes})
+                emit({"type": "done", "output_bytes": max(session.output_bytes,
+                                                          session.printed)})
                 return
         except (CellTimeoutError, DeadKernelError, RuntimeError, TimeoutError) as exc:
             what = "timeout" if isinstance(exc, (CellTimeoutError, TimeoutError)) else "died"
