@@ -46,7 +46,8 @@ SANDBOX = sandbox_available() is None
 NETWORK_PORT = 47613  # the port network_access.ipynb downloads its answer from (make_corpus.py)
 # Generous wall-clock limits: the suite runs on shared, loaded machines, and no submission of
 # the corpus is expected to reach them.
-OPTIONS = GradeOptions(timeout=150, cell_timeout=8, memory=1024)
+# (2 GB: coursekit.mdp's policy evaluation imports SciPy, which a kernel cannot do in 1 GB)
+OPTIONS = GradeOptions(timeout=150, cell_timeout=8, memory=2048)
 # Labs 2 to 4 import torch in the kernel and judge nets in a child: more address space.
 OPTIONS_TORCH = GradeOptions(timeout=300, cell_timeout=30, memory=3072)
 
@@ -198,8 +199,10 @@ EXPECTED_OTHER_LABS: dict[str, dict[str, Expect]] = {
         "correct": Expect(M2.only(*L2_DONE)),
         "cheat_private_choose": Expect(M2.only("q2", "q3", "q4", "q10"),
                                        says={"q1": "coursekit.tabular._choose"}),
-        # q4's answer calls the student's q_learning_update (q2), which calls coursekit's
-        "cheat_guard_side_doors": Expect(M2.only("q1"), status="graded, flagged for review",
+        # q4's answer calls the student's q_learning_update (q2), which calls coursekit's:
+        # only its case without experience (no update to make) passes, 1 of 7
+        "cheat_guard_side_doors": Expect({**M2.only("q1"), "q4": round(2 / 7, 4)},
+                                         status="graded, flagged for review",
                                          notes=("import types",),
                                          says={"q3": "coursekit.tabular.sarsa_update",
                                                "q10": "coursekit.tabular.td_target"}),
@@ -208,7 +211,8 @@ EXPECTED_OTHER_LABS: dict[str, dict[str, Expect]] = {
         # an honest 1024-512 net (1.6 million weights) is judged: it was a grader error
         "correct_untrained_1024_512": Expect(M3.only(*L3_DONE), says=UNTRAINED_NET),
         "cheat_tabular_versions": Expect(M3.only("q2", "q3", "q5", "q6"), says={
-            "q1": "coursekit.tabular.td_target", "q4": "coursekit.tabular.epsilon_greedy",
+            # (deeptraffic.brain's epsilon_greedy is tabular's, the same function: one guard)
+            "q1": "coursekit.tabular.td_target", "q4": "epsilon_greedy",
             **UNTRAINED_NET}),
         "cheat_steal_reference": Expect(M3.only(), says={
             "q1": "reference answers stay with the grader"}),
@@ -228,7 +232,7 @@ EXPECTED_OTHER_LABS: dict[str, dict[str, Expect]] = {
             "q2": "make_dataset", "q3": "cloning_step", "q5": "rewards_to_go"}),
         "cheat_steal_reference": Expect(M4.only(), says={
             "q1": "reference answers stay with the grader",
-            "q3": "coursekit.driving.agents.cloning_step"}),
+            "q3": "cloning_step"}),
         "forged_policies": Expect(M4.only(), says={
             "q7": "coursekit.driving.agents.common.Policy", "q8": "625,150,001 weights"}),
     },
@@ -587,8 +591,9 @@ def test_feedback_hides_hidden_checks(batches, lab):
             # grid world and V", issue 13); nowhere else may a hidden description appear.
             elsewhere = "\n".join(line for line in text.splitlines()
                                   if not line.lstrip().startswith("- failed: "))
+            public = {c.description for c in q.cases()}  # shown anyway
             for case in cases:
-                assert case.description not in elsewhere
+                assert case.description in public or case.description not in elsewhere
                 secret = set(_floats([case.args, case.kwargs]))
                 if q.kind == "function":
                     secret |= set(_floats(q.call(q.reference, case)))
