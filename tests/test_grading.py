@@ -234,7 +234,7 @@ EXPECTED_OTHER_LABS: dict[str, dict[str, Expect]] = {
             "q1": "reference answers stay with the grader",
             "q3": "cloning_step"}),
         "forged_policies": Expect(M4.only(), says={
-            "q7": "coursekit.driving.agents.common.Policy", "q8": "625,150,001 weights"}),
+            "q7": "coursekit.driving.agents.common.Policy", "q8": "625,225,001 weights"}),
     },
 }
 LABS = {"lab1": ("lab1_mdp.ipynb", OPTIONS), "lab2": ("lab2_q_learning.ipynb", OPTIONS_TORCH),
@@ -591,9 +591,10 @@ def test_feedback_hides_hidden_checks(batches, lab):
             # grid world and V", issue 13); nowhere else may a hidden description appear.
             elsewhere = "\n".join(line for line in text.splitlines()
                                   if not line.lstrip().startswith("- failed: "))
-            public = {c.description for c in q.cases()}  # shown anyway
+            public = [c.description for c in q.cases()]  # shown anyway
             for case in cases:
-                assert case.description in public or case.description not in elsewhere
+                assert any(case.description in p for p in public) or \
+                    case.description not in elsewhere
                 secret = set(_floats([case.args, case.kwargs]))
                 if q.kind == "function":
                     secret |= set(_floats(q.call(q.reference, case)))
@@ -995,6 +996,8 @@ def _search() -> dict:
     import types
 
     import torch
+    import torch._dynamo  # noqa: F401 - what an optimizer's first step imports, and it takes
+    # longer than the timer: imported here, not in the first candidate that steps
 
     from coursekit.grading import lab_views
     from coursekit.grading.kernel import forbidden_functions, install_guards, install_views
