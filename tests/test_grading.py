@@ -895,6 +895,7 @@ def _passes_case_timed(fn, recipe, q, case, key) -> bool:
     except Exception:  # noqa: BLE001 - arguments that do not pickle: no memo
         memo = None
     if memo not in _SEARCH.memo:
+        _grad_on()
         old = signal.signal(signal.SIGALRM, alarm)
         _SEARCH.calls.clear()
         signal.setitimer(signal.ITIMER_REAL, 1.0)
@@ -921,12 +922,21 @@ def _passes_case_timed(fn, recipe, q, case, key) -> bool:
     return _judged(q, case, key, *_SEARCH.memo[memo])
 
 
+def _grad_on() -> None:
+    """torch's grad mode on: a candidate may have switched it off (an evaluation function, or
+    one cut by the timer before it restored it), and a training step needs it."""
+    import torch
+
+    torch.set_grad_enabled(True)
+
+
 def _judged(q, case, key, results, calls) -> bool:
     """Whether one of the (encoded) results passes the case, without a forbidden call."""
     from coursekit.checking import decode
 
     if key is not None and _SEARCH.forbidden_called(key, calls):
         return False  # the sandbox's guards would see it
+    _grad_on()
     for encoded in results:
         try:
             if q.judge_answer(case, decode(encoded)).passed:
@@ -1004,8 +1014,13 @@ def _search() -> dict:
 
     start = time.process_time()
     callables = _coursekit_callables()
-    by_name = {name: fn for fn, name in callables.items()}
     questions = {m: _function_questions(m) for m in LAB_MODULES}
+    for qs in questions.values():  # torch's first convolutions and steps, before any timer
+        for _, q in qs:
+            if q.harness is not None:
+                for case in q.cases():
+                    q.call(q.reference, case)
+    by_name = {name: fn for fn, name in callables.items()}
     for m, qs in questions.items():
         for qid, q in qs:
             _SEARCH.forbidden[m, qid] = set(forbidden_functions(q.forbid).values())
