@@ -91,25 +91,23 @@ def replay_no_terminal(*args):
 TIES = "a row with tied best actions"
 RANDOM = "random values, epsilon and uniforms"
 ENDS = "a step that ends the episode"
-RANDOM_TRANSITION = "a random table and transition"
 NOT_BEST_A2 = "a next action a2 that is not the best one in s2"
 RANDOM_EXPERIENCE = "a random experience sequence"
 # a wrong answer -> the cases that catch its mistake, public and hidden (None: every case)
 WRONG = [
     ("q1", first_best, ["three tied best actions, u_tie = 0.5: the second",
                         "three tied best actions, u_tie = 0.95: the third",
-                        "epsilon = 0 never explores, Q = 0: a tie", TIES]),
+                        "epsilon = 0 never explores, Q = 0: a tie", TIES, TIES]),
     ("q1", explores_when_greedy, ["one best action, u_explore >= epsilon: greedy",
-                                  "epsilon = 0 never explores, Q = 0: a tie",
-                                  TIES, TIES, RANDOM, RANDOM]),
+                                  "epsilon = 0 never explores, Q = 0: a tie"]
+     + [TIES] * 4 + [RANDOM] * 3),
     ("q1", lambda *args: 1.0, None),  # a float, not an action number
-    ("q2", no_terminal, ["the same step, but it ends the episode: target -1", ENDS, ENDS]),
+    ("q2", no_terminal, ["the same step, but it ends the episode: target -1", ENDS]),
     ("q2", sarsa_as_q_learning, [
         "Q[0, 1] from 0 towards -1 + 0.9 * max(1, 2) = 0.8: 0.4",
         "action 0, not the best action in s2 = 1: target 0.5 + 0.9 * max(1, 2) = 2.3, so "
-        "Q[0, 0] becomes 1.15", "a random 11x4 table",
-        "a transition whose action is not the best one in s2", RANDOM_TRANSITION,
-        RANDOM_TRANSITION]),
+        "Q[0, 0] becomes 1.15",
+        "a random 11x4 table"] + ["a transition whose action is not the best one in s2"] * 3),
     ("q3", q_learning_as_sarsa, ["a2 = 0: target -1 + 0.9 * Q[1, 0] = -0.1",
                                  "a random 11x4 table"] + [NOT_BEST_A2] * 4),
     ("q4", replay_no_terminal, ["the example worked by hand: Q = [[0, 0.45], [0.75, 0]]",
@@ -129,6 +127,20 @@ def test_independent_answers_pass_public_and_hidden_cases_exactly(all_cases, qid
 def test_wrong_answers_fail_exactly_the_cases_that_catch_them(all_cases, qid, wrong, caught):
     every = [case.description for case in all_cases[qid]]
     assert sorted(failing_cases(lab[qid], all_cases[qid], wrong)) == sorted(caught or every)
+
+
+def test_every_draw_of_hidden_cases_catches_each_wrong_answer():
+    """Hidden cases are drawn anew at grading: every draw (200 seeds) must hold a hidden case
+    that each wrong answer above fails, or a student with that mistake could be lucky."""
+    from labharness import load_lab
+
+    _, graded_lab = load_lab(str(SOLUTION))
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        hidden = {qid: q.cases(rng)[len(q.cases()):] for qid, q in graded_lab.questions.items()
+                  if qid in {qid for qid, _, _ in WRONG}}
+        for qid, wrong, _ in WRONG:
+            assert failing_cases(lab[qid], hidden[qid], wrong), (seed, qid, wrong.__name__)
 
 
 def test_wrong_answers_are_told_what_is_wrong():
