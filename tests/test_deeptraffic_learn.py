@@ -461,3 +461,19 @@ def test_the_shipped_instructor_net_loads_as_its_config():
     agent = load_agent(path, config=instructor_config())
     assert agent.record["best_validation"] >= 72.0
     assert evaluate(agent, runs=20, frames=1000, mode="fast").score > 60
+
+
+def test_plot_record_draws_speed_epsilon_and_loss():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from coursekit.deeptraffic.curves import plot_record
+
+    record = {"decisions": [0, 30, 60], "mph": [40.0, 55.0, 66.0], "epsilon": [1.0, 0.5, 0.1],
+              "loss": [0.5, 0.2, 0.1]}
+    fig = plot_record(record)
+    assert [a.get_title() for a in fig.axes] == ["speed while learning", "exploration", "loss"]
+    assert fig.axes[1].get_ylim() == (-0.02, 1.02) and fig.axes[2].get_yscale() == "log"
+    assert fig.axes[0].lines[0].get_data()[1].tolist() == [40.0, 55.0, 66.0]
+    assert plot_record({**record, "loss": [0.0] * 3}).axes[2].get_yscale() == "linear"
+    matplotlib.pyplot.close("all")

@@ -288,3 +288,20 @@ def test_a_short_rl_run_beats_the_untrained_policy(train):
     untrained = policy_from_data({**policy.to_data(), "state_dict": {
         k: v for k, v in build_network(policy.net.config).state_dict().items()}})
     assert _distance(policy) > _distance(untrained) + 20, policy.record["distance"]
+
+
+def test_plot_record_draws_each_list_against_the_step():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from coursekit.driving.agents import plot_record
+
+    record = {"step": [0, 100, 200, 300], "loss": [3.0, 2.0, 1.5, 1.0], "distance": [5.0, 9.0],
+              "seconds": 1.5, "empty": []}
+    axes = plot_record(record)
+    assert [a.get_title() for a in axes] == ["loss", "distance"]  # lists with values only
+    assert [a.get_xlabel() for a in axes] == ["step", "step"]
+    x, y = axes[1].lines[0].get_data()
+    assert x.tolist() == [0, 100] and y.tolist() == [5.0, 9.0]  # x cut to the curve's length
+    assert axes[0].title.get_fontsize() == 9
+    matplotlib.pyplot.close("all")

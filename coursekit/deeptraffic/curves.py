@@ -35,20 +35,16 @@ class LearningCurve:
 
 def plot_record(record, axes=None):
     """Plot a training record (mph with its reward, epsilon and loss against decisions)."""
-    import matplotlib.pyplot as plt
+    from coursekit.learning_curves import plot_curves
 
-    if axes is None:
-        fig, axes = plt.subplots(1, 3, figsize=(11, 2.8), constrained_layout=True)
-    else:
-        fig = axes[0].figure
-    x = np.asarray(record["decisions"])
-    axes[0].plot(x, record["mph"], color="tab:red")
-    axes[0].set(xlabel="decisions", ylabel="mph (ego, while training)",
-                title="speed while learning")
-    axes[1].plot(x, record["epsilon"], color="tab:blue")
-    axes[1].set(xlabel="decisions", ylabel="epsilon", title="exploration", ylim=(-0.02, 1.02))
-    axes[2].plot(x, record["loss"], color="tab:gray")
-    axes[2].set(xlabel="decisions", ylabel="TD loss per experience", title="loss")
-    if np.nanmax(np.asarray(record["loss"], dtype=float), initial=0) > 0:
-        axes[2].set_yscale("log")
-    return fig
+    loss = record["loss"]
+    log = np.nanmax(np.asarray(loss, dtype=float), initial=0) > 0  # (all zeros: no log axis)
+    axes = plot_curves(record["decisions"], [
+        (record["mph"], {"color": "tab:red", "xlabel": "decisions",
+                         "ylabel": "mph (ego, while training)", "title": "speed while learning"}),
+        (record["epsilon"], {"color": "tab:blue", "xlabel": "decisions", "ylabel": "epsilon",
+                             "title": "exploration", "ylim": (-0.02, 1.02)}),
+        (loss, {"color": "tab:gray", "xlabel": "decisions", "ylabel": "TD loss per experience",
+                "title": "loss", **({"yscale": "log"} if log else {})}),
+    ], axes=axes, figsize=(11, 2.8))
+    return np.atleast_1d(axes)[0].figure

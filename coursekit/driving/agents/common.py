@@ -408,15 +408,8 @@ def check_positive(**values):
 
 def plot_record(record: dict, x: str = "step", keys=None, ax=None):
     """Learning curves: every list in ``record`` (or ``keys``) against ``record[x]``."""
-    import matplotlib.pyplot as plt
+    from coursekit.learning_curves import plot_curves
 
     keys = keys or [k for k, v in record.items() if isinstance(v, list) and k != x and v]
-    if ax is None:
-        _, ax = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 2.6), layout="constrained",
-                             squeeze=False)
-        ax = ax[0]
-    for a, key in zip(np.atleast_1d(ax), keys):
-        a.plot(record[x][:len(record[key])], record[key])
-        a.set_xlabel(x)
-        a.set_title(key, fontsize=9)
-    return ax
+    return plot_curves(record[x], [(record[key], {"xlabel": x, "title": key}) for key in keys],
+                       axes=ax, title_size=9)
