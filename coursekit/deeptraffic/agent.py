@@ -26,14 +26,13 @@ input, temporal_window, layer_defs) are the config's.
 
 from __future__ import annotations
 
-import os
 import pickle
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from coursekit import checking
+from coursekit import checking, netfiles
 from coursekit.deeptraffic.brain import TrainingConfig, build_network, net_input
 from coursekit.threads import torch_threads
 
@@ -124,14 +123,10 @@ class Agent:
 
     def save(self, path) -> Path:
         """Write config, weights and training record to ``path`` (atomically)."""
-        path = Path(path)
         data = {"format": FORMAT, "version": VERSION, "config": _plain(self.config.to_dict()),
                 "state_dict": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
                 "record": _plain(self.record)}
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        torch.save(data, tmp)
-        os.replace(tmp, path)
-        return path
+        return netfiles.save_data(data, path)
 
 
 def _plain(obj):
@@ -158,19 +153,17 @@ def load_agent(path, config: TrainingConfig | None = None) -> Agent:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such net file: {path}")
-    if path.stat().st_size > MAX_FILE_BYTES:
-        raise NetFileError(f"{path}: {path.stat().st_size} bytes; a DeepTraffic net file is at "
-                           f"most {MAX_FILE_BYTES} bytes")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:
-        raise NetFileError(f"{path} is not a coursekit DeepTraffic net file: it is corrupt or "
-                           "holds objects other than plain data (refused, never executed); a "
-                           "net file holds only its config, weights and record "
-                           "(Agent.save)") from None
-    except Exception as exc:  # noqa: BLE001 -- any unreadable or non-data file: say so
-        raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (saved with "
-                           f"Agent.save): {type(exc).__name__}: {str(exc)[:200]}") from None
+
+    def refused(exc: Exception) -> str:
+        if isinstance(exc, pickle.UnpicklingError):
+            return (f"{path} is not a coursekit DeepTraffic net file: it is corrupt or holds "
+                    "objects other than plain data (refused, never executed); a net file "
+                    "holds only its config, weights and record (Agent.save)")
+        return (f"{path} is not a coursekit DeepTraffic net file (saved with Agent.save): "
+                f"{type(exc).__name__}: {str(exc)[:200]}")
+
+    data = netfiles.load_data(path, MAX_FILE_BYTES, "a DeepTraffic net file", refused,
+                              error=NetFileError)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise NetFileError(f"{path} is not a coursekit DeepTraffic net file (no "
                            f"format={FORMAT!r} entry)")

@@ -29,7 +29,6 @@ Conventions
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -37,7 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from coursekit import checking
+from coursekit import checking, netfiles
 from coursekit.driving.agents.networks import build_network, network_config
 from coursekit.driving.camera import make_observation
 from coursekit.driving.evaluate import evaluate
@@ -160,14 +159,10 @@ class Policy:
 
     def save(self, path) -> Path:
         """Write the policy as data (configs, weights, record) to ``path``, atomically."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         data = self.to_data()
         # Tensors, not numpy arrays: torch.load(weights_only=True) refuses numpy's pickles.
         data["state_dict"] = {k: torch.from_numpy(v) for k, v in data["state_dict"].items()}
-        torch.save({**data, "record": self.record}, tmp)
-        os.replace(tmp, path)
-        return path
+        return netfiles.save_data({**data, "record": self.record}, path)
 
 
 def _network_size(config) -> int:
@@ -227,14 +222,10 @@ def load_policy(path) -> Policy:
     path = Path(path)
     if path.is_symlink() or not path.is_file():
         raise ValueError(f"{path}: not a regular file (a symlink?); expected a policy file")
-    if path.stat().st_size > MAX_POLICY_FILE_BYTES:
-        raise ValueError(f"{path}: {path.stat().st_size} bytes; a policy file is at most "
-                         f"{MAX_POLICY_FILE_BYTES} bytes")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - pickled code or a broken file: refused
-        raise ValueError(f"{path} is not a policy file saved with Policy.save (refused, never "
-                         f"run): {type(exc).__name__}: {str(exc)[:200]}") from None
+    data = netfiles.load_data(
+        path, MAX_POLICY_FILE_BYTES, "a policy file",
+        lambda exc: (f"{path} is not a policy file saved with Policy.save (refused, never run): "
+                     f"{type(exc).__name__}: {str(exc)[:200]}"))
     if isinstance(data, dict) and isinstance(data.get("state_dict"), dict):
         data["state_dict"] = {k: v.numpy() if isinstance(v, torch.Tensor) else v
                               for k, v in data["state_dict"].items()}
