@@ -305,3 +305,14 @@ def test_plot_record_draws_each_list_against_the_step():
     assert x.tolist() == [0, 100] and y.tolist() == [5.0, 9.0]  # x cut to the curve's length
     assert axes[0].title.get_fontsize() == 9
     matplotlib.pyplot.close("all")
+
+
+def test_a_policy_file_with_code_is_refused_in_one_line(tmp_path):
+    class Payload:
+        def __reduce__(self):
+            return (print, ("ran",))
+
+    torch.save({"network": Payload()}, tmp_path / "evil.pt")
+    with pytest.raises(ValueError, match="refused, never run") as refused:
+        load_policy(tmp_path / "evil.pt")
+    assert "\n" not in str(refused.value) and "weights_only=False" not in str(refused.value)

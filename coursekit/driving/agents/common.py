@@ -29,6 +29,7 @@ Conventions
 
 from __future__ import annotations
 
+import pickle
 import time
 from pathlib import Path
 
@@ -222,10 +223,15 @@ def load_policy(path) -> Policy:
     path = Path(path)
     if path.is_symlink() or not path.is_file():
         raise ValueError(f"{path}: not a regular file (a symlink?); expected a policy file")
-    data = netfiles.load_data(
-        path, MAX_POLICY_FILE_BYTES, "a policy file",
-        lambda exc: (f"{path} is not a policy file saved with Policy.save (refused, never run): "
-                     f"{type(exc).__name__}: {str(exc)[:200]}"))
+
+    def refused(exc: Exception) -> str:
+        # (torch's own message for a pickled object is many lines of advice to turn the check off)
+        why = ("it is corrupt or holds objects other than plain data"
+               if isinstance(exc, pickle.UnpicklingError)
+               else f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0][:200]}")
+        return f"{path} is not a policy file saved with Policy.save (refused, never run): {why}"
+
+    data = netfiles.load_data(path, MAX_POLICY_FILE_BYTES, "a policy file", refused)
     if isinstance(data, dict) and isinstance(data.get("state_dict"), dict):
         data["state_dict"] = {k: v.numpy() if isinstance(v, torch.Tensor) else v
                               for k, v in data["state_dict"].items()}
