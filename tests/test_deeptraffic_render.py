@@ -16,6 +16,7 @@ from coursekit.deeptraffic import (
     Simulation,
     render,
 )
+from coursekit.deeptraffic.config import LOAD_DRAWS
 from coursekit.deeptraffic.env import DeepTrafficEnv
 
 NET = trained_net("default")
@@ -26,7 +27,7 @@ def _sim(frames=90, n_roads=1, config=None, policy=0):
 
     policy = as_policy(policy)
     sim = Simulation(n_roads, config, track_passed=True)
-    sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(0).random((n_roads, 40)))
+    sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(0).random((n_roads, LOAD_DRAWS)))
     with np.errstate(divide="ignore", invalid="ignore"):
         for _ in range(frames):
             sim.frame(policy)
@@ -81,7 +82,7 @@ def test_the_renderers_map_is_the_simulations_map():
     before the first frame and after (few and many roads: both stamping paths)."""
     for n_roads in (2, 20):
         sim = Simulation(n_roads, DeepTrafficConfig(other_agents=2))
-        sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(1).random((n_roads, 40)))
+        sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(1).random((n_roads, LOAD_DRAWS)))
         policy = _random_policy()
         with np.errstate(divide="ignore", invalid="ignore"):
             for f in range(120):
@@ -105,7 +106,7 @@ def test_map_and_safety_cells_agree_with_the_simulation():
     cells ahead hold a car exactly when the safety system slowed the ego (c < 2)."""
     config = DeepTrafficConfig(lanes_side=3, patches_ahead=20, patches_behind=10)
     sim = Simulation(4, config, track_passed=True)
-    sim.reset(np.arange(1, 5), np.random.default_rng(0).random((4, 40)))
+    sim.reset(np.arange(1, 5), np.random.default_rng(0).random((4, LOAD_DRAWS)))
     policy, checked = _random_policy(), 0
     with np.errstate(divide="ignore", invalid="ignore"):
         for f in range(1, 301):
@@ -153,7 +154,7 @@ def test_multi_road_and_other_agents_draw():
 
 def test_frame_zero_draws_before_any_frame():
     sim = Simulation(1, track_passed=False)
-    sim.reset([1], np.random.default_rng(0).random((1, 40)))
+    sim.reset([1], np.random.default_rng(0).random((1, LOAD_DRAWS)))
     import matplotlib.pyplot as plt
 
     for overlay in (None, *render.OVERLAYS):

@@ -37,6 +37,7 @@ __all__ = [
     "LANE_CHANGE_STATE",
     "LANE_WIDTH",
     "LATERAL_STEP",
+    "LOAD_DRAWS",
     "MAX_OTHER_AGENTS",
     "NAN_POSITION_ERROR",
     "N_ACTIONS",
@@ -67,6 +68,10 @@ N_ACTIONS = 5
 ACTIONS = ("no action", "accelerate", "decelerate", "lane change left", "lane change right")
 MAX_OTHER_AGENTS = 9  # the original allows 0..9 after loading
 PASS_MARK = 65.0  # mph: the course's requirement for a trained net
+
+# Each of the 20 car constructors draws two uniforms (a lane, a gas): a run starts from these
+# 40 draws (``Simulation.reset``'s constructor_draws; loading the game draws them from v).
+LOAD_DRAWS = 2 * N_CARS
 
 # The cars (the rules that use these are in ``exact.py``, the game on one road, and ``sim.py``).
 EGO_Y = 525.0  # the ego's starting top edge; the scroll keeps it near there

@@ -28,7 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from coursekit.deeptraffic.config import FRAMES_PER_DECISION, DeepTrafficConfig, check_actions
+from coursekit.deeptraffic.config import (
+    FRAMES_PER_DECISION,
+    LOAD_DRAWS,
+    DeepTrafficConfig,
+    check_actions,
+)
 from coursekit.deeptraffic.sim import Simulation
 
 __all__ = ["DecisionSim"]
@@ -51,7 +56,7 @@ class DecisionSim:
     def reset(self, seeds, draw_seed=None) -> np.ndarray:
         """Start an episode on every road; returns the first observation."""
         seeds = np.broadcast_to(np.asarray(seeds), (self.n_roads,))
-        draws = np.random.default_rng(draw_seed).random((self.n_roads, 40))
+        draws = np.random.default_rng(draw_seed).random((self.n_roads, LOAD_DRAWS))
         with np.errstate(divide="ignore", invalid="ignore"):
             self.sim.reset(seeds, draws)
             self.sim.drive()

@@ -52,7 +52,7 @@ from functools import partial
 import numpy as np
 
 from coursekit.deeptraffic import rng
-from coursekit.deeptraffic.config import N_CARS, DeepTrafficConfig, check_actions
+from coursekit.deeptraffic.config import LOAD_DRAWS, DeepTrafficConfig, check_actions
 from coursekit.deeptraffic.exact import ExactRoad
 from coursekit.deeptraffic.policy import ConvNetJSNet, as_policy
 from coursekit.deeptraffic.sim import Simulation
@@ -69,7 +69,6 @@ __all__ = [
 ]
 
 MODES = ("exact", "fast")
-LOAD_DRAWS = 2 * N_CARS  # loading the game constructs the 20 cars once: 40 draws from v
 # protocol -> (runs, frames per run): the 2018 site's doEvalRun(500, 2000), and the 2017
 # course's 10 runs of 30 simulated minutes (30 min x 60 s x 30 frames/s).
 PROTOCOLS = {"2018": (500, 2000), "2017": (10, 30 * 60 * 30)}

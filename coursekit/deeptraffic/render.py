@@ -51,6 +51,7 @@ import numpy as np
 from coursekit.deeptraffic.config import (
     LANE_WIDTH,
     LANES,
+    LOAD_DRAWS,
     PATCH_LENGTH,
     PATCHES,
     DeepTrafficConfig,
@@ -386,7 +387,7 @@ def _new_sim(policy, seed: int, config, config_kwargs):
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 1:
         raise ValueError(f"seed must be a positive integer (the run number), got {seed!r}")
     sim = Simulation(1, config, track_passed=True)
-    draws = np.random.default_rng(int(seed)).random((1, 40))
+    draws = np.random.default_rng(int(seed)).random((1, LOAD_DRAWS))
     sim.reset(np.array([int(seed)]), draws)
     return sim, policy
 
