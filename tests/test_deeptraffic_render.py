@@ -1,7 +1,5 @@
 """Rendering DeepTraffic: overlays, frame images, the animation, the player and the CLI."""
 
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")  # headless: no window, and the player falls back to a static figure
@@ -102,12 +100,19 @@ def test_the_renderers_map_is_the_simulations_map():
 
 
 def test_map_and_safety_cells_agree_with_the_simulation():
-    """The map has the simulation's cars in the learning input's cells, and the safety
-    cells ahead hold a car exactly when the safety system slowed the ego (c < 2)."""
+    """The map has the simulation's cars in the learning input's cells; the safety cells ahead
+    are where the simulation's safety system reads (``RoadMaps.stamp``) and hold a car exactly
+    when it slowed the ego (c < 2); a lane change starts exactly when the cells beside are free."""
+    import copy
+    import dataclasses
+
+    from coursekit.deeptraffic.config import N_CARS
+    from coursekit.deeptraffic.kernels import RoadMaps
+
     config = DeepTrafficConfig(lanes_side=3, patches_ahead=20, patches_behind=10)
     sim = Simulation(4, config, track_passed=True)
     sim.reset(np.arange(1, 5), np.random.default_rng(0).random((4, LOAD_DRAWS)))
-    policy, checked = _random_policy(), 0
+    policy, checked, lane_changes = _random_policy(), 0, []
     with np.errstate(divide="ignore", invalid="ignore"):
         for f in range(1, 301):
             sim.frame(policy)
@@ -127,8 +132,33 @@ def test_map_and_safety_cells_agree_with_the_simulation():
                             assert values[i, j] == 0
                 ahead, _ = render.safety_cells(state, grid)
                 assert any(b for _, _, b in ahead) == (state.c[0] < 2), (f, road)
+                # Every car's cells (the ego's y hardly moves, the others' do), against where
+                # the simulation reads: RoadMaps.stamp's safety cells, and its lane-change check
+                # run on a copy (a car between lanes cannot start one).
+                x, y = sim.x[road:road + 1], sim.y[road:road + 1]
+                maps = RoadMaps(1, config)
+                cells = maps.stamp(x, y, sim.speed[road:road + 1])
+                if cells.ndim == 2:  # the farthest of 4 rows: d = 1..4 are 4 - d rows below it
+                    cells = cells + maps.width * np.arange(3, -1, -1)[:, None, None]
+                rows, cols = np.divmod(cells[:, 0] - maps.base[0], maps.width)
+                started = {}
+                for s in (-1, 1):
+                    trial = copy.deepcopy(sim)
+                    trial.try_lane_change(np.full(N_CARS, road), np.arange(N_CARS), s)
+                    started[s] = trial.lane[road] != sim.lane[road]
+                for car in range(N_CARS):
+                    one = dataclasses.replace(state, x=x[0, car:], y=y[0, car:],
+                                              a=sim.a[road, car:])
+                    ahead, sides = render.safety_cells(one, grid)
+                    assert [(r, c) for r, c, _ in ahead] == list(zip(rows[:, car],
+                                                                      cols[:, car])), (f, car)
+                    if abs(x[0, car] - (20 * sim.lane[road, car] + 4)) < 0.5:
+                        for s in (-1, 1):
+                            free = all(ok for _, _, ok in sides[s])
+                            assert started[s][car] == free, (f, road, car, s)
+                            lane_changes.append(free)
                 checked += 1
-    assert checked == 80
+    assert checked == 80 and 0 < sum(lane_changes) < len(lane_changes)  # both outcomes seen
 
 
 def test_lane_change_cells_off_the_road_block(sim):

@@ -34,6 +34,8 @@ __all__ = [
     "FRAMES_PER_DECISION",
     "INITIAL_SAFETY",
     "LANES",
+    "LANE_CHANGE_AHEAD_PER_GAS",
+    "LANE_CHANGE_BEHIND",
     "LANE_CHANGE_STATE",
     "LANE_WIDTH",
     "LATERAL_STEP",
@@ -48,6 +50,7 @@ __all__ = [
     "RED_GAS",
     "ROW_MARGIN",
     "SAFETY_CAP",
+    "SAFETY_DX",
     "SAFETY_DY",
     "SAMPLE_DX",
     "SAMPLE_DY",
@@ -88,6 +91,13 @@ SAMPLE_DX = (0.0, 10.0)
 SAMPLE_DY = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 SAFETY_DY = (10.0, 20.0, 30.0, 40.0)  # the safety system looks 1..4 patches ahead
 SAFETY_CAP = (0.0, 0.5, 1.0, 1.5)  # 0.5*(d-1): stop with a car 1 patch ahead
+# The safety system reads the column floor((x + SAFETY_DX) / 20), rows floor((y - dy) / 10)
+# for dy in SAFETY_DY. A lane change in direction s (-1 left, +1 right) needs free the cells of
+# column floor((x + SAFETY_DX) / 20 + s) at rows floor(y/10 + f), f = -3a, -3a + 1, ... while
+# f < 4: from 3a patches ahead of the car's top (more the faster it goes) to its back.
+SAFETY_DX = 7.5
+LANE_CHANGE_AHEAD_PER_GAS = 3.0
+LANE_CHANGE_BEHIND = 4.0
 
 # Shortcuts both engines take, chosen so that they change no number:
 # A car's 7 stamp samples y + 0, 5, ..., 30 cover exactly the 4 rows floor(y/10) .. + 3 when

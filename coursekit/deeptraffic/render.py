@@ -20,8 +20,9 @@ Overlays (``overlay=``; names are case-insensitive, "-", "_" and " " are the sam
 
 The maps drawn are the simulation's own (``Simulation.occupancy_map``, copied into the
 ``RoadState``): the value in a cell is the speed the car covering it was stamped with this
-frame, as the original stores it. Only where the safety system and a lane change look (one
-formula each, the reference's "safety" and "try a lane change") is computed here.
+frame, as the original stores it. Where the safety system and a lane change look is computed
+here from the rules' constants in ``config`` (the reference's "safety" and "try a lane
+change"); ``tests/test_deeptraffic_render.py`` pins both maps and cells to the simulation.
 
 API
 ---
@@ -49,11 +50,15 @@ from pathlib import Path
 import numpy as np
 
 from coursekit.deeptraffic.config import (
+    LANE_CHANGE_AHEAD_PER_GAS,
+    LANE_CHANGE_BEHIND,
     LANE_WIDTH,
     LANES,
     LOAD_DRAWS,
     PATCH_LENGTH,
     PATCHES,
+    SAFETY_DX,
+    SAFETY_DY,
     DeepTrafficConfig,
 )
 
@@ -183,25 +188,27 @@ def _read(grid: np.ndarray, row: int, col: int, default: float) -> float:
 
 
 def safety_cells(state: RoadState, grid: np.ndarray):
-    """The ego's safety-system cells.
+    """The ego's safety-system cells, where the simulation's rules read (``config``'s
+    SAFETY_DX, SAFETY_DY and the lane change's LANE_CHANGE_AHEAD_PER_GAS, LANE_CHANGE_BEHIND).
 
     Returns (ahead, sides): ``ahead`` a list of (row, col, braking) for d = 1..4 (braking: a car
     there, value < 100); ``sides`` a dict {-1: [...], +1: [...]} of (row, col, free) for the
     cells a lane change left / right needs free (off the road counts as blocked).
     """
     x, y, a = state.x[0], state.y[0], state.a[0]
-    col = int(np.floor((x + 7.5) / LANE_WIDTH))
+    column = (x + SAFETY_DX) / LANE_WIDTH  # (a float: a lane change adds s before the floor)
+    col = int(np.floor(column))
     ahead = []
-    for d in range(1, 5):
-        row = int(np.floor((y - 10 * d) / PATCH_LENGTH))
+    for dy in SAFETY_DY:
+        row = int(np.floor((y - dy) / PATCH_LENGTH))
         ahead.append((row, col, _read(grid, row, col, 100.0) < 100))
     sides = {}
     for s in (-1, 1):
-        cells = []
-        f = -3 * a
-        while f < 4:
+        side, cells = int(np.floor(column + s)), []
+        f = -LANE_CHANGE_AHEAD_PER_GAS * a
+        while f < LANE_CHANGE_BEHIND:  # f += 1 from -3a, as the rule counts (fractional f)
             row = int(np.floor(y / PATCH_LENGTH + f))
-            cells.append((row, col + s, _read(grid, row, col + s, 0.0) >= 100))
+            cells.append((row, side, _read(grid, row, side, 0.0) >= 100))
             f += 1
         sides[s] = cells
     return ahead, sides
