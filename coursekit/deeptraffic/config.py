@@ -34,9 +34,12 @@ __all__ = [
     "FRAMES_PER_DECISION",
     "INITIAL_SAFETY",
     "LANES",
+    "LANE_CHANGE_AHEAD_PER_GAS",
+    "LANE_CHANGE_BEHIND",
     "LANE_CHANGE_STATE",
     "LANE_WIDTH",
     "LATERAL_STEP",
+    "LOAD_DRAWS",
     "MAX_OTHER_AGENTS",
     "NAN_POSITION_ERROR",
     "N_ACTIONS",
@@ -47,6 +50,7 @@ __all__ = [
     "RED_GAS",
     "ROW_MARGIN",
     "SAFETY_CAP",
+    "SAFETY_DX",
     "SAFETY_DY",
     "SAMPLE_DX",
     "SAMPLE_DY",
@@ -68,6 +72,10 @@ ACTIONS = ("no action", "accelerate", "decelerate", "lane change left", "lane ch
 MAX_OTHER_AGENTS = 9  # the original allows 0..9 after loading
 PASS_MARK = 65.0  # mph: the course's requirement for a trained net
 
+# Each of the 20 car constructors draws two uniforms (a lane, a gas): a run starts from these
+# 40 draws (``Simulation.reset``'s constructor_draws; loading the game draws them from v).
+LOAD_DRAWS = 2 * N_CARS
+
 # The cars (the rules that use these are in ``exact.py``, the game on one road, and ``sim.py``).
 EGO_Y = 525.0  # the ego's starting top edge; the scroll keeps it near there
 EGO_X = 64.0  # 20*3 + 4: lane 3
@@ -83,6 +91,13 @@ SAMPLE_DX = (0.0, 10.0)
 SAMPLE_DY = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 SAFETY_DY = (10.0, 20.0, 30.0, 40.0)  # the safety system looks 1..4 patches ahead
 SAFETY_CAP = (0.0, 0.5, 1.0, 1.5)  # 0.5*(d-1): stop with a car 1 patch ahead
+# The safety system reads the column floor((x + SAFETY_DX) / 20), rows floor((y - dy) / 10)
+# for dy in SAFETY_DY. A lane change in direction s (-1 left, +1 right) needs free the cells of
+# column floor((x + SAFETY_DX) / 20 + s) at rows floor(y/10 + f), f = -3a, -3a + 1, ... while
+# f < 4: from 3a patches ahead of the car's top (more the faster it goes) to its back.
+SAFETY_DX = 7.5
+LANE_CHANGE_AHEAD_PER_GAS = 3.0
+LANE_CHANGE_BEHIND = 4.0
 
 # Shortcuts both engines take, chosen so that they change no number:
 # A car's 7 stamp samples y + 0, 5, ..., 30 cover exactly the 4 rows floor(y/10) .. + 3 when
