@@ -113,6 +113,9 @@ class ExactRoad:
     ``frame(policy)`` advances it one frame (``policy`` gets one car's learning input, shape
     (1, n_inputs), and returns one action), ``run_score()`` is the run's score so far and
     ``v`` the state of the ``v`` stream (the next run's constructor draws continue it).
+
+    The ``v`` stream is drawn from a ``rng.DrawTable``: draw n of the run is
+    ``_v_draws.state(n)``, and ``_v_taken`` counts the draws taken so far.
     """
 
     def __init__(self, config: DeepTrafficConfig | None = None):
@@ -142,7 +145,9 @@ class ExactRoad:
         uniforms the car constructors draw (the white cars keep ``1 + 0.7*(0.5*U)`` of their
         second draw as gas)."""
         draws = [float(d) for d in constructor_draws]
-        self.u = self.v = rng.seed_state(seed)
+        self.u = rng.seed_state(seed)
+        self._v_draws = rng.DrawTable(rng.seed_state(seed), LANE_CHANGE_STATE)
+        self._v_taken = 0
         self.a = [1 + 0.7 * (0.5 * draws[2 * i + 1]) for i in range(N_CARS)]
         self.c = [INITIAL_SAFETY] * N_CARS
         self.lane = [0] * N_CARS
@@ -196,7 +201,7 @@ class ExactRoad:
         n_red, lane_top, floor = self.n_red, self._lane_top, math.floor
         grid = self._map
         grid[:] = self._template  # 1. clear the map
-        scroll, v, sliding = self.scroll, self.v, self._changing
+        scroll, n, sliding = self.scroll, self._v_taken, self._changing  # n: v's draws so far
         # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
         # in car i's safety column at its top row, or -1 when its rows must be computed by
         # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
@@ -206,7 +211,7 @@ class ExactRoad:
         for i, sp in enumerate(SP):
             y = Y[i] - (sp - scroll)
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
-                v = self._respawn(i, y, v)
+                n = self._respawn(i, y, n)
                 safety_top[i] = -1  # entirely off the map: its stamp writes nothing
                 continue
             Y[i] = y
@@ -239,24 +244,36 @@ class ExactRoad:
         self._changing = changing
         # 3. Scroll.
         self.scroll = 1.5 - (Y[0] - EGO_Y)
-        # 4. Safety system, then (white cars) a random lane change, car by car.
-        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
+        # 4. Safety system, car by car. Every stamp covers 3 or more consecutive rows of a
+        # column, so a car in the 4 cells ahead covers the first or the last of them: when
+        # both are empty road (100), all four are.
         for i, k, ai in zip(range(N_CARS), safety_top, A):
             if k < 0:
                 c = _safety(*self._safety_values(i), ai)
-            elif grid[k - 1] < 100.0 or grid[k - 2] < 100.0 or grid[k - 3] < 100.0 \
-                    or grid[k - 4] < 100.0:  # a car ahead (empty is 100, off the road NaN)
+            elif grid[k - 1] != 100.0 or grid[k - 4] != 100.0:  # a car ahead, or off the road
                 c = _safety(grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4], ai)
             else:
                 c = 2.0
             C[i] = c
             SP[i] = c * ai
-            if i >= n_red:
-                v = v * multiplier % modulus  # (rng.step, inlined)
-                if v > LANE_CHANGE_STATE and rng.uniform(v) > 0.99 + 0.004 * c:
-                    v = v * multiplier % modulus
-                    self.try_lane_change(i, -1 if rng.uniform(v) > 0.5 else 1)
-        self.v = v
+        # Then each white car in order draws U from v; if U > 0.99 + 0.004*c, it draws U' and
+        # tries a lane change, left if U' > 0.5. (In the original each car does this right
+        # after its safety system; a lane change reads only the map, never a safety factor,
+        # so doing them after all of them is the same.) Only a state above LANE_CHANGE_STATE
+        # can pass: the cars whose draws are below it are skipped, a run of them at once.
+        draws, i = self._v_draws, n_red
+        while i < N_CARS:
+            candidate = draws.first_above(n)  # the next draw that can pass
+            if candidate >= n + N_CARS - i:  # after the last car's draw: nobody else passes
+                n += N_CARS - i
+                break
+            i += candidate - n  # car i draws it
+            n = candidate + 1
+            if rng.uniform(draws.state(candidate)) > 0.99 + 0.004 * C[i]:
+                self.try_lane_change(i, -1 if rng.uniform(draws.state(n)) > 0.5 else 1)
+                n += 1
+            i += 1
+        self._v_taken = n
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
         phase = self.frames_done % FRAMES_PER_DECISION  # the original's G mod 30
         if phase and phase % 3 == 0 and phase // 3 < n_red:
@@ -275,21 +292,26 @@ class ExactRoad:
                 sp = SP[i]
                 self.score_sum += (sp if not sp <= 0.0 else 0.0) / n_red
 
-    def _respawn(self, i: int, y: float, v: int) -> int:
+    def _respawn(self, i: int, y: float, n: int) -> int:
         """Car i left the map: it comes back at the other end in a new lane ``floor(7*U)``
-        and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v``; returns
-        the new state of ``v``."""
+        and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v`` (draws n,
+        n + 1); returns the number of v's draws taken after them."""
         if math.isnan(y):
             raise FloatingPointError(NAN_POSITION_ERROR)
-        v = rng.step(v)
-        lane = math.floor(7 * rng.uniform(v))
+        lane = math.floor(7 * rng.uniform(self._v_draws.state(n)))
+        n += 1
         self.lane[i] = lane
         self.x[i] = self.tx[i] = 20.0 * lane + 4
         if i >= self.n_red:
-            v = rng.step(v)
-            self.a[i] = 1 + 0.7 * (0.5 * rng.uniform(v))
+            self.a[i] = 1 + 0.7 * (0.5 * rng.uniform(self._v_draws.state(n)))
+            n += 1
         self.y[i] = SPAWN_BOTTOM if y < -68.0 else SPAWN_TOP
-        return v
+        return n
+
+    @property
+    def v(self) -> int:
+        """The state of the ``v`` stream (after the draws taken so far)."""
+        return self._v_draws.after(self._v_taken)
 
     def _stamp(self, x: float, y: float, value: float) -> int:
         """A car's stamp by the original's formulas: rows floor(y/10) .. floor((y + 30)/10)

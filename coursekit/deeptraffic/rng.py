@@ -18,6 +18,7 @@ are the same arithmetic on Python integers, for the few draws that are taken one
 
 from __future__ import annotations
 
+from bisect import bisect_left
 from numbers import Integral
 
 import numpy as np
@@ -26,6 +27,7 @@ __all__ = [
     "MODULUS",
     "MULTIPLIER",
     "POWERS",
+    "DrawTable",
     "ParkMiller",
     "advance",
     "next_states",
@@ -129,3 +131,63 @@ class ParkMiller:
     def uniforms(self, n: int) -> np.ndarray:
         """The next ``n`` uniform draws, as a float64 array."""
         return np.array([self.random() for _ in range(n)], dtype=np.float64)
+
+
+class DrawTable:
+    """One stream's states computed ahead, a block of draws at a time (for one road, in Python).
+
+    ``state(n)`` is the state of draw n (0, 1, ...: draw 0 is the first after ``start``),
+    ``first_above(n)`` the first draw at or after n whose state exceeds ``threshold``, and
+    ``after(n)`` the stream's state once n draws have been taken. A block is one vectorised
+    product ``start * 16807**k mod m`` (the powers are computed once, ``_block_powers``).
+
+    exact mode's lane-change draws use it: only a state above ``config.LANE_CHANGE_STATE``
+    can start a lane change, and most frames have none, so their draws are skipped at once.
+    """
+
+    BLOCK = 1 << 16  # about 1.5 runs of 2000 frames
+
+    def __init__(self, start: int, threshold: int):
+        self.start, self.threshold = int(start), int(threshold)
+        self._blocks: list[np.ndarray] = []
+        self._above: list[int] = []
+        self._extend()
+
+    def _extend(self) -> None:
+        last = int(self._blocks[-1][-1]) if self._blocks else self.start
+        block = last * _block_powers() % MODULUS
+        offset = len(self._blocks) * self.BLOCK
+        self._above += (np.flatnonzero(block > self.threshold) + offset).tolist()
+        self._blocks.append(block)
+
+    def state(self, n: int) -> int:
+        """The state of draw n (the stream's state right after it)."""
+        b, i = divmod(n, self.BLOCK)
+        while b >= len(self._blocks):
+            self._extend()
+        return int(self._blocks[b][i])
+
+    def first_above(self, n: int) -> int:
+        """The first draw at or after n whose state is above the threshold."""
+        while not self._above or self._above[-1] < n:
+            self._extend()
+        return self._above[bisect_left(self._above, n)]
+
+    def after(self, n: int) -> int:
+        """The stream's state after n draws (``start`` for n = 0)."""
+        return self.state(n - 1) if n else self.start
+
+
+_POWERS_BLOCK: list = []
+
+
+def _block_powers() -> np.ndarray:
+    """16807**k mod m for k = 1 .. DrawTable.BLOCK, int64 (computed once, 256 at a time)."""
+    if not _POWERS_BLOCK:
+        out = np.empty(DrawTable.BLOCK, dtype=np.int64)
+        step = _MAX_POWER
+        out[:step] = POWERS[1:step + 1]
+        for lo in range(step, DrawTable.BLOCK, step):
+            out[lo:lo + step] = out[lo - 1] * POWERS[1:step + 1] % MODULUS
+        _POWERS_BLOCK.append(out)
+    return _POWERS_BLOCK[0]
