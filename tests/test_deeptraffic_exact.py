@@ -206,3 +206,21 @@ def test_big_blocks_of_draws_are_exact():
     expected = [[int(s) * pow(rng.MULTIPLIER, k, rng.MODULUS) % rng.MODULUS
                  for k in range(1, 31)] for s in states]
     assert got.tolist() == expected
+
+
+def test_draw_table_is_the_stream_across_blocks():
+    # exact.py draws v from a DrawTable: its states are the stream's, also past a block's end,
+    # and first_above finds the same draws as a plain scan.
+    start, threshold = 12345, int(0.9 * rng.MODULUS)
+    table = rng.DrawTable(start, threshold)
+    block = rng.DrawTable.BLOCK
+    around = list(range(0, 5)) + list(range(block - 5, block + 5)) + [2 * block + 7]
+    for n in around:
+        assert table.state(n) == start * pow(rng.MULTIPLIER, n + 1, rng.MODULUS) % rng.MODULUS
+    assert table.after(0) == start and table.after(block) == table.state(block - 1)
+    scan = [n for n in range(block - 300, block + 300) if table.state(n) > threshold]
+    found, n = [], block - 300
+    while (n := table.first_above(n)) < block + 300:
+        found.append(n)
+        n += 1
+    assert found == scan and len(scan) > 20
