@@ -214,7 +214,7 @@ def test_draw_table_is_the_stream_across_blocks():
     start, threshold = 12345, int(0.9 * rng.MODULUS)
     table = rng.DrawTable(start, threshold)
     block = rng.DrawTable.BLOCK
-    around = list(range(0, 5)) + list(range(block - 5, block + 5)) + [2 * block + 7]
+    around = list(range(5)) + list(range(block - 5, block + 5)) + [2 * block + 7]
     for n in around:
         assert table.state(n) == start * pow(rng.MULTIPLIER, n + 1, rng.MODULUS) % rng.MODULUS
     assert table.after(0) == start and table.after(block) == table.state(block - 1)
