@@ -350,7 +350,7 @@ class LaneChangeDraws:
         multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
         for road, j0 in zip(roads[keep].tolist(), j[keep].tolist()):
             state = int(states[road, j0])
-            c_road = c_white[road].tolist()
+            c_road = c_white[road]  # (read only for the rare draws above LANE_CHANGE_STATE)
             car = j0
             while True:  # car ``car`` has triggered with the draw ``state``
                 state = state * multiplier % modulus
