@@ -28,6 +28,7 @@ What differs from ``Simulation`` is only representation:
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 
 import numpy as np
 
@@ -134,6 +135,10 @@ class ExactRoad:
         # Flat index of the cell (lane, row 0) of each lane: a car on its lane (x = 20*lane + 4)
         # has all its columns there.
         self._lane_top = [(lane + pc) * H + pr for lane in range(LANES)]
+        # Only road cells are ever written (cars stay on lanes 0..6, stamps are cut to rows
+        # 0..69), so clearing the map restores the span from lane 0's row 0 to lane 6's row 69.
+        self._road_span = slice(self._lane_top[0], self._lane_top[-1] + PATCHES)
+        self._road_template = self._template[self._road_span]
         self._safety_top = [-1] * N_CARS
         self._in_rows = [float(h) for h in range(-A, B)]
         self._in_col_offsets = [g * H for g in range(-L, L + 1)]
@@ -168,15 +173,17 @@ class ExactRoad:
     def _place(self) -> None:
         """The original's placement, literally: a list of the free cells k = 7*patch + lane;
         placing a car deletes its block of 16 patches from -4 to +11, and an entry that is not
-        in the list deletes the last element instead (quirk)."""
+        in the list deletes the last element instead (quirk). (Deleting keeps the list sorted,
+        so a binary search finds an entry where the original scans for it.)"""
         free = list(range(7 * PATCHES))
 
         def remove_block(patch, lane):
             for g in SPAWN_BLOCK:
                 p = patch + g
                 k = 7 * p + lane
-                if 0 <= p < PATCHES and k in free:
-                    free.remove(k)
+                at = bisect_left(free, k)
+                if 0 <= p < PATCHES and at < len(free) and free[at] == k:
+                    del free[at]
                 else:
                     free.pop()
 
@@ -200,7 +207,7 @@ class ExactRoad:
         X, Y, A, C, LANE, SP = self.x, self.y, self.a, self.c, self.lane, self.speed
         n_red, lane_top, floor = self.n_red, self._lane_top, math.floor
         grid = self._map
-        grid[:] = self._template  # 1. clear the map
+        grid[self._road_span] = self._road_template  # 1. clear the map
         scroll, n, sliding = self.scroll, self._v_taken, self._changing  # n: v's draws so far
         # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
         # in car i's safety column at its top row, or -1 when its rows must be computed by
