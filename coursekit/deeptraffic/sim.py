@@ -172,8 +172,9 @@ class Simulation:
         the sorted set of cells still present; ``present`` holds that set per road.
         """
         R, roads = self.n_roads, self._roads
-        present = np.ones((R, 7 * PATCHES), dtype=bool)
-        last_first = present[:, ::-1]  # a view: argmax finds the last present entry
+        n_cells = 7 * PATCHES
+        present = np.ones((R, n_cells), dtype=bool)
+        last = np.full(R, n_cells - 1)  # the last entry still present, per road
 
         def remove_block(patch, lane):
             for g in SPAWN_BLOCK:
@@ -181,17 +182,25 @@ class Simulation:
                 k = 7 * p + lane
                 inside = (p >= 0) & (p < PATCHES)
                 found = inside & present[roads, np.where(inside, k, 0)]
-                last = 7 * PATCHES - 1 - np.argmax(last_first, axis=1)
                 present[roads, np.where(found, k, last)] = False
+                # If the last entry went, the new last is the next present one below it (a
+                # few steps down; a search over the whole list would cost more).
+                gone = ~present[roads, last]
+                while gone.any():
+                    last[gone] -= 1
+                    gone = ~present[roads, last]
 
         self.y[:, 0], self.x[:, 0], self.lane[:, 0] = EGO_Y, EGO_X, 3
         remove_block(np.full(R, EGO_BLOCK_PATCH), np.full(R, 3))
         uniforms = rng.to_uniform(rng.next_states(self.u, N_CARS - 1))
         self.u = rng.advance(self.u, N_CARS - 1)
         for car in range(1, N_CARS):
-            n_free = present.sum(axis=1)
+            # (counted as int32 bytes: a cumsum of bools, cast to int64 item by item, costs
+            # about 15 times more)
+            rank = np.cumsum(present.view(np.uint8), axis=1, dtype=np.int32)
+            n_free = rank[:, -1]
             j = np.floor(n_free * uniforms[:, car - 1]).astype(np.int64)
-            k = np.argmax(np.cumsum(present, axis=1) > j[:, None], axis=1)  # the j-th entry
+            k = np.argmax(rank > j[:, None], axis=1)  # the j-th entry
             patch, lane = k // 7, k % 7
             remove_block(patch, lane)  # around the patch itself (the ego's p is y/10 + 4)
             self.lane[:, car] = lane
