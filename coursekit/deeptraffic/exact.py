@@ -23,6 +23,19 @@ What differs from ``Simulation`` is only representation:
   a car's cells in one column are consecutive and one slice assignment stamps them.
 * It keeps only what the evaluation needs: no reward sums ``N`` (the evaluation's policy gets
   no reward) and no count of passed cars.
+
+Shortcuts (for speed; each one gives the same numbers as the plain rule, for the reason given)
+--------------------------------------------------------------------------------------------
+* Stamps: a car on its lane whose y/10 is not within ``config.ROW_MARGIN`` of a whole number
+  covers exactly the 4 rows from floor(y/10) in its lane's column (4 stores, no formulas).
+* Clearing the map restores only the span of road cells: nothing else is ever written.
+* Safety system: with 4 stamped rows (3 or more at the road's ends) a car in the 4 cells ahead
+  covers the nearest or the farthest, so when both are empty road all four are (c = 2).
+* Random lane changes: all white cars' draws after all safety factors (a lane change reads the
+  map, never a safety factor), drawn from a ``rng.DrawTable`` computed ahead; only a state
+  above ``config.LANE_CHANGE_STATE`` can pass, so the draws below it are skipped at once.
+* Placement: the free-cell list stays sorted, so a binary search finds an entry (the original
+  scans for it).
 """
 
 from __future__ import annotations
