@@ -23,11 +23,25 @@ What differs from ``Simulation`` is only representation:
   a car's cells in one column are consecutive and one slice assignment stamps them.
 * It keeps only what the evaluation needs: no reward sums ``N`` (the evaluation's policy gets
   no reward) and no count of passed cars.
+
+Shortcuts (for speed; each one gives the same numbers as the plain rule, for the reason given)
+--------------------------------------------------------------------------------------------
+* Stamps: a car on its lane whose y/10 is not within ``config.ROW_MARGIN`` of a whole number
+  covers exactly the 4 rows from floor(y/10) in its lane's column (4 stores, no formulas).
+* Clearing the map restores only the span of road cells: nothing else is ever written.
+* Safety system: with 4 stamped rows (3 or more at the road's ends) a car in the 4 cells ahead
+  covers the nearest or the farthest, so when both are empty road all four are (c = 2).
+* Random lane changes: all white cars' draws after all safety factors (a lane change reads the
+  map, never a safety factor), drawn from a ``rng.DrawTable`` computed ahead; only a state
+  above ``config.LANE_CHANGE_STATE`` can pass, so the draws below it are skipped at once.
+* Placement: the free-cell list stays sorted, so a binary search finds an entry (the original
+  scans for it).
 """
 
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 
 import numpy as np
 
@@ -113,6 +127,9 @@ class ExactRoad:
     ``frame(policy)`` advances it one frame (``policy`` gets one car's learning input, shape
     (1, n_inputs), and returns one action), ``run_score()`` is the run's score so far and
     ``v`` the state of the ``v`` stream (the next run's constructor draws continue it).
+
+    The ``v`` stream is drawn from a ``rng.DrawTable``: draw n of the run is
+    ``_v_draws.state(n)``, and ``_v_taken`` counts the draws taken so far.
     """
 
     def __init__(self, config: DeepTrafficConfig | None = None):
@@ -131,6 +148,10 @@ class ExactRoad:
         # Flat index of the cell (lane, row 0) of each lane: a car on its lane (x = 20*lane + 4)
         # has all its columns there.
         self._lane_top = [(lane + pc) * H + pr for lane in range(LANES)]
+        # Only road cells are ever written (cars stay on lanes 0..6, stamps are cut to rows
+        # 0..69), so clearing the map restores the span from lane 0's row 0 to lane 6's row 69.
+        self._road_span = slice(self._lane_top[0], self._lane_top[-1] + PATCHES)
+        self._road_template = self._template[self._road_span]
         self._safety_top = [-1] * N_CARS
         self._in_rows = [float(h) for h in range(-A, B)]
         self._in_col_offsets = [g * H for g in range(-L, L + 1)]
@@ -142,7 +163,9 @@ class ExactRoad:
         uniforms the car constructors draw (the white cars keep ``1 + 0.7*(0.5*U)`` of their
         second draw as gas)."""
         draws = [float(d) for d in constructor_draws]
-        self.u = self.v = rng.seed_state(seed)
+        self.u = rng.seed_state(seed)
+        self._v_draws = rng.DrawTable(rng.seed_state(seed), LANE_CHANGE_STATE)
+        self._v_taken = 0
         self.a = [1 + 0.7 * (0.5 * draws[2 * i + 1]) for i in range(N_CARS)]
         self.c = [INITIAL_SAFETY] * N_CARS
         self.lane = [0] * N_CARS
@@ -163,15 +186,17 @@ class ExactRoad:
     def _place(self) -> None:
         """The original's placement, literally: a list of the free cells k = 7*patch + lane;
         placing a car deletes its block of 16 patches from -4 to +11, and an entry that is not
-        in the list deletes the last element instead (quirk)."""
+        in the list deletes the last element instead (quirk). (Deleting keeps the list sorted,
+        so a binary search finds an entry where the original scans for it.)"""
         free = list(range(7 * PATCHES))
 
         def remove_block(patch, lane):
             for g in SPAWN_BLOCK:
                 p = patch + g
                 k = 7 * p + lane
-                if 0 <= p < PATCHES and k in free:
-                    free.remove(k)
+                at = bisect_left(free, k)
+                if 0 <= p < PATCHES and at < len(free) and free[at] == k:
+                    del free[at]
                 else:
                     free.pop()
 
@@ -195,8 +220,8 @@ class ExactRoad:
         X, Y, A, C, LANE, SP = self.x, self.y, self.a, self.c, self.lane, self.speed
         n_red, lane_top, floor = self.n_red, self._lane_top, math.floor
         grid = self._map
-        grid[:] = self._template  # 1. clear the map
-        scroll, v, sliding = self.scroll, self.v, self._changing
+        grid[self._road_span] = self._road_template  # 1. clear the map
+        scroll, n, sliding = self.scroll, self._v_taken, self._changing  # n: v's draws so far
         # 2. Move and stamp each car in order. ``safety_top[i]``: the flat index of the cell
         # in car i's safety column at its top row, or -1 when its rows must be computed by
         # the original's formulas (y/10 within rounding error of a whole number, or re-spawned).
@@ -206,7 +231,7 @@ class ExactRoad:
         for i, sp in enumerate(SP):
             y = Y[i] - (sp - scroll)
             if not -68.0 <= y <= 768.0:  # y + 68 < 0 or y - 68 > 700 (or NaN)
-                v = self._respawn(i, y, v)
+                n = self._respawn(i, y, n)
                 safety_top[i] = -1  # entirely off the map: its stamp writes nothing
                 continue
             Y[i] = y
@@ -239,24 +264,36 @@ class ExactRoad:
         self._changing = changing
         # 3. Scroll.
         self.scroll = 1.5 - (Y[0] - EGO_Y)
-        # 4. Safety system, then (white cars) a random lane change, car by car.
-        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
+        # 4. Safety system, car by car. Every stamp covers 3 or more consecutive rows of a
+        # column, so a car in the 4 cells ahead covers the first or the last of them: when
+        # both are empty road (100), all four are.
         for i, k, ai in zip(range(N_CARS), safety_top, A):
             if k < 0:
                 c = _safety(*self._safety_values(i), ai)
-            elif grid[k - 1] < 100.0 or grid[k - 2] < 100.0 or grid[k - 3] < 100.0 \
-                    or grid[k - 4] < 100.0:  # a car ahead (empty is 100, off the road NaN)
+            elif grid[k - 1] != 100.0 or grid[k - 4] != 100.0:  # a car ahead, or off the road
                 c = _safety(grid[k - 1], grid[k - 2], grid[k - 3], grid[k - 4], ai)
             else:
                 c = 2.0
             C[i] = c
             SP[i] = c * ai
-            if i >= n_red:
-                v = v * multiplier % modulus  # (rng.step, inlined)
-                if v > LANE_CHANGE_STATE and rng.uniform(v) > 0.99 + 0.004 * c:
-                    v = v * multiplier % modulus
-                    self.try_lane_change(i, -1 if rng.uniform(v) > 0.5 else 1)
-        self.v = v
+        # Then each white car in order draws U from v; if U > 0.99 + 0.004*c, it draws U' and
+        # tries a lane change, left if U' > 0.5. (In the original each car does this right
+        # after its safety system; a lane change reads only the map, never a safety factor,
+        # so doing them after all of them is the same.) Only a state above LANE_CHANGE_STATE
+        # can pass: the cars whose draws are below it are skipped, a run of them at once.
+        draws, i = self._v_draws, n_red
+        while i < N_CARS:
+            candidate = draws.first_above(n)  # the next draw that can pass
+            if candidate >= n + N_CARS - i:  # after the last car's draw: nobody else passes
+                n += N_CARS - i
+                break
+            i += candidate - n  # car i draws it
+            n = candidate + 1
+            if rng.uniform(draws.state(candidate)) > 0.99 + 0.004 * C[i]:
+                self.try_lane_change(i, -1 if rng.uniform(draws.state(n)) > 0.5 else 1)
+                n += 1
+            i += 1
+        self._v_taken = n
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
         phase = self.frames_done % FRAMES_PER_DECISION  # the original's G mod 30
         if phase and phase % 3 == 0 and phase // 3 < n_red:
@@ -275,21 +312,26 @@ class ExactRoad:
                 sp = SP[i]
                 self.score_sum += (sp if not sp <= 0.0 else 0.0) / n_red
 
-    def _respawn(self, i: int, y: float, v: int) -> int:
+    def _respawn(self, i: int, y: float, n: int) -> int:
         """Car i left the map: it comes back at the other end in a new lane ``floor(7*U)``
-        and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v``; returns
-        the new state of ``v``."""
+        and, if white, with a new gas ``1 + 0.7*(0.5*U)``, both drawn from ``v`` (draws n,
+        n + 1); returns the number of v's draws taken after them."""
         if math.isnan(y):
             raise FloatingPointError(NAN_POSITION_ERROR)
-        v = rng.step(v)
-        lane = math.floor(7 * rng.uniform(v))
+        lane = math.floor(7 * rng.uniform(self._v_draws.state(n)))
+        n += 1
         self.lane[i] = lane
         self.x[i] = self.tx[i] = 20.0 * lane + 4
         if i >= self.n_red:
-            v = rng.step(v)
-            self.a[i] = 1 + 0.7 * (0.5 * rng.uniform(v))
+            self.a[i] = 1 + 0.7 * (0.5 * rng.uniform(self._v_draws.state(n)))
+            n += 1
         self.y[i] = SPAWN_BOTTOM if y < -68.0 else SPAWN_TOP
-        return v
+        return n
+
+    @property
+    def v(self) -> int:
+        """The state of the ``v`` stream (after the draws taken so far)."""
+        return self._v_draws.after(self._v_taken)
 
     def _stamp(self, x: float, y: float, value: float) -> int:
         """A car's stamp by the original's formulas: rows floor(y/10) .. floor((y + 30)/10)
