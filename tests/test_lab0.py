@@ -10,6 +10,7 @@ import torch
 from labharness import assert_blank_scores_zero, assert_full_marks, grade_solution_and_blank
 
 from coursekit import neural
+from coursekit.checking import Case
 from coursekit.grading import load_lab
 from coursekit.labs.lab0 import ACCURACY_AT_LEAST, TRUTH_TABLE, check, digits, lab
 
@@ -71,7 +72,7 @@ def test_backprop_equals_finite_differences_and_torch_autograd(sizes):
 
 
 def test_sgd_learns_the_digits_over_seeds():
-    """Nielsen's settings on the 8x8 digits: 96-98 % measured for seeds 0-4; the lab asks 90."""
+    """Nielsen's settings on the 8x8 digits: 96-98 % measured for seeds 0-4; the lab asks 80."""
     X_train, labels_train, X_test, labels_test = digits()
     assert (len(X_train), len(X_test)) == (1300, 497) and X_train.max() <= 1.0
     scores = []
@@ -100,9 +101,32 @@ def test_checks_reject_wrong_answers():
 
     assert not check("q6", no_sigma_prime, quiet=True)
     untrained = lab["q7"].judge_answer(lab["q7"].cases()[0], neural.init_network((64, 15, 10)))
-    assert not untrained.passed and "should reach 90%" in untrained.message
+    assert not untrained.passed and "should reach 80%" in untrained.message
     assert "shape (15, 64)" in lab["q7"].judge_answer(
         lab["q7"].cases()[0], neural.init_network((64, 10, 10))).message
+
+
+def test_an_honest_run_that_never_learns_one_digit_keeps_its_marks():
+    """Nielsen's loop written as the solution writes it, on the hidden draw of seed 54: the
+    start saturates and one digit class is never learned (86 %); correct code, full marks."""
+    X_train, labels_train, X_test, labels_test = digits()
+    rng = np.random.default_rng(54)  # as the solution's hidden cell draws a q7 case
+    keep = np.sort(rng.choice(len(X_train), int(rng.integers(900, len(X_train) + 1)),
+                              replace=False))
+    seed = int(rng.integers(1000))
+    init = np.random.default_rng(seed)
+    params = [init.standard_normal((15, 64)), init.standard_normal(15),
+              init.standard_normal((10, 15)), init.standard_normal(10)]
+    X, Y = X_train[keep], np.eye(10)[labels_train[keep]]
+    for _ in range(30):
+        order = init.permutation(len(X))
+        for start in range(0, len(X), 10):
+            batch = order[start:start + 10]
+            grads = neural.backprop(tuple(params), X[batch], Y[batch])
+            params = [p - 3.0 * g for p, g in zip(params, grads)]
+    assert neural.accuracy(tuple(params), X_test, labels_test) < 0.9  # the unlucky start
+    case = Case(X, labels_train[keep], 30, 10, 3.0, seed, description="a stuck honest run")
+    assert lab["q7"].judge_answer(case, tuple(params)).passed
 
 
 def test_hidden_cases_are_there_and_of_the_same_kinds():

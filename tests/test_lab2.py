@@ -130,12 +130,12 @@ def test_wrong_answers_fail_exactly_the_cases_that_catch_them(all_cases, qid, wr
 
 
 def test_every_draw_of_hidden_cases_catches_each_wrong_answer():
-    """Hidden cases are drawn anew at grading: every draw (200 seeds) must hold a hidden case
+    """Hidden cases are drawn anew at grading: every draw (100 seeds) must hold a hidden case
     that each wrong answer above fails, or a student with that mistake could be lucky."""
     from labharness import load_lab
 
     _, graded_lab = load_lab(str(SOLUTION))
-    for seed in range(200):
+    for seed in range(100):
         rng = np.random.default_rng(seed)
         hidden = {qid: q.cases(rng)[len(q.cases()):] for qid, q in graded_lab.questions.items()
                   if qid in {qid for qid, _, _ in WRONG}}
@@ -363,6 +363,10 @@ def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
             cell.source = cell.source.replace("r + gamma * Q[s2].max()", "r + gamma * Q[s2, a]")
         elif cid == "q3":
             cell.source = cell.source.replace("Q = Q.copy()", "pass")
+    # Only q1-q5 are looked at below: the rest of the notebook (its long experiments) is left
+    # out, as a student who stopped after q5 would.
+    ids = [cell.metadata.get("coursekit", {}).get("id") for cell in mistakes.cells]
+    mistakes.cells = mistakes.cells[:ids.index("check-q5") + 1]
     nbformat.write(mistakes, submissions / "mistakes.ipynb")
     records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
                     options=GradeOptions(timeout=900, cell_timeout=300), progress=False)

@@ -148,8 +148,12 @@ def _():
 
 # -- q7: training on real digits, judged by outcome ---------------------------------------------
 #: The net must classify at least this fraction of the held-out digits right. Nielsen's settings
-#: (30 epochs, minibatches of 10, eta 3) give 0.96-0.98 on them (seeds 0-4; tests/test_lab0.py).
-ACCURACY_AT_LEAST = 0.90
+#: (30 epochs, minibatches of 10, eta 3, weights drawn N(0, 1)) give 0.94-0.98 on them; but 2.5 %
+#: of correct runs (10 of 400 hidden draws of the solution's own loop) end with one digit class
+#: never learned (a saturated start), at 0.859-0.899. An honest student must not lose points to
+#: that: 0.80 lies 0.059 below the lowest correct run measured, and still fails a loop that
+#: trains one epoch (0.47-0.69) or not at all (about 0.1). tests/test_lab0.py has such a run.
+ACCURACY_AT_LEAST = 0.80
 SHAPES = ((15, 64), (15,), (10, 15), (10,))
 
 
