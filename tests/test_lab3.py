@@ -129,18 +129,18 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     for qid in ANSWERS:
         assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
         assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
-    # The solution's config (3-step returns, 256 roads), trained with seeds 0, 1, 2, 3 on
-    # this kind of machine, scored 69.77, 69.49, 71.37 and 70.52 mph (fast evaluation,
-    # 500 x 2000; benchmarks/bench_deeptraffic_train.py --lab3): 65 mph holds with a margin
-    # of 4.49 mph; 68 holds with 1.49 and 71 fails for three seeds, while the same seed has
-    # scored 2 mph apart on two machines, so q8 is checked for consistency only.
+    # The solution's config (32 updates of 128 per decision of 256 roads, the learning rate
+    # falling from 0.0005 to 0.0001), trained with seeds 0, 1, 2, 3 on this kind of machine,
+    # scored 70.98, 71.50, 70.69 and 71.38 mph (fast evaluation, 500 x 2000;
+    # benchmarks/bench_deeptraffic_train.py --lab3). q8's first mark, 68 mph, holds with a
+    # margin of 2.69 mph over the slowest seed, more than the 2.03 mph the same seed has
+    # scored apart on two machines (69.2 and 67.17, issue 13); 71 fails for two seeds, so
+    # q8's second point is checked for consistency with the score only.
     assert questions["q7"]["points"] == 4, questions["q7"]
     q8 = questions["q8"]
     scores = [float(m) for c in q8["public"] if not c["passed"]
               for m in re.findall(r"your net scores ([0-9.]+) mph", c["message"])]
-    assert q8["points"] == 2 or scores, q8  # a failed mark says the score
-    if scores:
-        assert q8["points"] == (1 if scores[0] >= 68 else 0), q8
+    assert q8["points"] == 2 or (q8["points"] == 1 and scores and 68 <= scores[0] < 71), q8
     assert blank["status"] == "graded" and blank["total"] == 0
     for qid in ANSWERS:
         assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid
