@@ -28,11 +28,14 @@ trusted.
 from __future__ import annotations
 
 import base64
+import contextlib
 import copy
 import functools
 import hashlib
 import math
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "cached_by_data", "compare",
-           "decode", "encode", "register_codec"]
+__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "TimeLimitExceeded",
+           "cached_by_data", "compare", "decode", "encode", "register_codec", "time_limit"]
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 
@@ -242,6 +245,49 @@ def compare(expected, got, atol: float = 1e-6, where: Callable[[tuple], str] | N
         return None
     return None if type(got) is type(expected) and got == expected else \
         f"expected {expected!r}, got {got!r}"
+
+
+# ----------------------------------------------------------------------------------------------
+# A time limit on a student's code
+# ----------------------------------------------------------------------------------------------
+class TimeLimitExceeded(BaseException):
+    """Raised in code that ran past its :func:`time_limit`. A ``BaseException``, as
+    ``KeyboardInterrupt`` is, so that a student's ``except Exception`` does not swallow it."""
+
+
+def _timer_free() -> bool:
+    """Whether :func:`time_limit` can arm its timer here: SIGALRM exists (POSIX), this is the
+    main thread (only it receives signals; a Jupyter kernel runs its cells there) and no other
+    real-time timer is running (an outer limit already guards the code)."""
+    return hasattr(signal, "setitimer") and \
+        threading.current_thread() is threading.main_thread() and \
+        signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float, error: Callable[[], BaseException] = TimeLimitExceeded):
+    """Raise ``error()`` in the block once it has run for ``seconds`` of wall-clock time, and
+    again every second after that if the code catches it.
+
+    An interval timer (``signal.setitimer``) interrupts the code between two bytecodes, also in
+    a loop that never calls anything of ours, so an answer that never returns is stopped
+    wherever it is. Where no timer can be armed (see :func:`_timer_free`: Windows, another
+    thread, an outer limit already running) the block runs without a limit of its own.
+    """
+    if not _timer_free():
+        yield
+        return
+
+    def on_alarm(signum, frame):
+        raise error()
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds, 1.0)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -97,6 +97,8 @@ def q_from_values(world, V, gamma):  # a student's q1, replaced by the tests bel
 
 def value_iteration(world, gamma, tol=1e-10, history=None):
     V = np.zeros(world.n_states)
+    if history is not None:
+        history.append(V)
     while True:
         V_new = q_from_values(world, V, gamma).max(axis=1)
         if history is not None:
@@ -141,3 +143,108 @@ def test_a_diverging_value_iteration_stops_with_a_message():
     history = SweepLimit(0.9)
     value_iteration(world, 0.9, history=history)  # a correct one converges well before
     assert 10 < len(history) < 1000
+
+
+# -- q2's history and answers that never return (issue 13) ---------------------------------------
+def _appends_only_after_sweeps(world, gamma, tol=1e-10, history=None):
+    V = np.zeros(world.n_states)
+    while True:
+        V_new = q_from_values(world, V, gamma).max(axis=1)
+        if history is not None:
+            history.append(V_new)
+        if np.abs(V_new - V).max() < tol:
+            return V_new
+        V = V_new
+
+
+def _updates_in_place(world, gamma, tol=1e-10, history=None):
+    V = np.zeros(world.n_states)
+    if history is not None:
+        history.append(V)
+    while True:
+        V_new = q_from_values(world, V, gamma).max(axis=1)
+        change = np.abs(V_new - V).max()
+        V[:] = V_new
+        if history is not None:
+            history.append(V)
+        if change < tol:
+            return V
+
+
+def _appends_twice(world, gamma, tol=1e-10, history=None):
+    inner = [] if history is not None else None
+    V = value_iteration(world, gamma, tol, inner)
+    if history is not None:
+        for values in inner:
+            history.extend([values, values])
+    return V
+
+
+@pytest.mark.parametrize("answer, says", [
+    (lambda world, gamma, tol=1e-10, history=None: value_iteration(world, gamma, tol),
+     "value_iteration was given a list as history and left it empty: append V_0 and the values "
+     "after every sweep to it (history[k] = V_k)"),
+    (_appends_only_after_sweeps, "history[0] is not V_0, all zeros"),
+    (_updates_in_place, "every entry of history is the same array, the final values"),
+    (_appends_twice, "history[1] is not one sweep from history[0] (at state 0 (row 0, col 0): "
+                     "one backup gives -0.04, history[1] holds 0)"),
+])
+def test_q2_checks_the_history_the_text_asks_for(answer, says):
+    """The text: "if history is a list, append V_0 and the values after every sweep to it, so
+    that history[k] = V_k". An answer that ignores history (and so cannot be stopped by
+    SweepLimit) fails a public case and the hidden cases of that kind; the right answer passes
+    them all."""
+    from labharness import ROOT, assert_passes_every_case, failing_cases, lab_cases
+
+    report = check("q2", answer, quiet=True)
+    failed = [o for o in report.outcomes if not o.passed]
+    assert [o.description for o in failed] == [
+        "4x3 world, gamma = 0.9, with a history list to fill"], failed
+    assert failed[0].message.startswith(says), failed[0].message
+    cases = lab_cases(ROOT / "solutions" / "lab1_mdp.ipynb", seed=0)["q2"]
+    with_history = [c.description for c in cases if "history" in c.kwargs]
+    assert len(with_history) == 3  # one public, two hidden
+    assert failing_cases(lab["q2"], cases, answer) == with_history
+    assert_passes_every_case(lab["q2"], cases, value_iteration)
+
+
+def test_sweep_limit_stops_a_value_iteration_that_ignores_history():
+    """q6e's answer cell plans with the student's value_iteration (plan, with SweepLimit): one
+    that ignores gamma diverges with answer_6e's living reward, and one that also ignores
+    history is stopped by the time limit, with a sentence, instead of hanging."""
+    from coursekit.gridworld import discount_grid
+    from coursekit.labs.lab1 import SweepLimit
+
+    def ignores_gamma_and_history(world, gamma, tol=1e-10, history=None):
+        return value_iteration(world, 1.0, tol)
+
+    world = discount_grid(step_reward=1.0, noise=0.0)
+    with pytest.raises(mdp.NotConvergingError, match="has not returned within 0.3 s .* and it "
+                       "has appended nothing to history"):
+        with SweepLimit(0.9, seconds=0.3) as history:
+            ignores_gamma_and_history(world, 0.9, history=history)
+    with SweepLimit(0.9) as history:
+        V = value_iteration(world, 0.9, history=history)
+    assert np.array_equal(history[-1], V)
+
+
+def test_the_notebook_plans_under_a_sweep_limit(monkeypatch):
+    """The solution's plan() (every answer cell of Q6 and Q7 calls it) runs value_iteration
+    inside ``with SweepLimit(gamma) as history``: a value_iteration that never appends to
+    history cannot hang the cell."""
+    import nbformat
+
+    from coursekit.gridworld import discount_grid
+    from coursekit.labs import lab1
+    from labharness import ROOT
+
+    nb = nbformat.read(ROOT / "solutions" / "lab1_mdp.ipynb", as_version=4)
+    source, = [c.source for c in nb.cells if c.source.startswith("def plan(")]
+    monkeypatch.setattr(lab1, "PLAN_TIME_LIMIT", 0.3)
+    namespace = {"SweepLimit": lab1.SweepLimit, "q_from_values": q_from_values,
+                 "greedy_policy": lambda Q: np.argmax(Q, axis=1),
+                 "value_iteration": lambda world, gamma, tol=1e-10, history=None:
+                     value_iteration(world, 1.0, tol)}
+    exec(source, namespace)
+    with pytest.raises(mdp.NotConvergingError, match="appended nothing to history"):
+        namespace["plan"](discount_grid(step_reward=1.0, noise=0.0), 0.9)

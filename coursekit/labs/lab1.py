@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from coursekit import mdp
-from coursekit.checking import Case, Lab, compare
+from coursekit.checking import Case, Lab, compare, time_limit
 from coursekit.gridworld import (
     bridge_grid,
     discount_grid,
@@ -60,10 +60,76 @@ def _():
 
 
 # -- q2: value iteration ---------------------------------------------------------------------------
-@lab.question("q2", name="value_iteration", points=3, forbid=PLANNING, atol=1e-4, where=_world_of,
-              uses=["q1"], title="Value iteration")
-def q2(world, gamma, tol=1e-8):
-    return mdp.value_iteration(world, gamma, tol=1e-12, keep_history=False).V
+VI_ATOL = 1e-4  # value iteration's values against the reference's (tol 1e-12)
+
+
+def run_value_iteration(answer, world, gamma, **kwargs):
+    """q2's harness: ``answer(world, gamma, **kwargs)``; on a case with a ``history`` the
+    answer gets a :class:`SweepLimit` as its history list (one that stops a run that does not
+    converge) and the harness returns ``(V, the list it filled)``."""
+    if "history" not in kwargs:
+        return answer(world, gamma, **kwargs)
+    history = SweepLimit(gamma)
+    V = answer(world, gamma, **{**kwargs, "history": history})
+    return V, list(history)
+
+
+def _history_message(world, gamma, V, history):
+    """``None`` if ``history`` holds V_0 = 0 and the values after every sweep, the last of
+    them the ``V`` returned (the text: "history[k] = V_k"); else a sentence saying what is
+    wrong."""
+    ask = "append V_0 and the values after every sweep to it (history[k] = V_k)"
+    if not isinstance(history, list) or not history:
+        return f"value_iteration was given a list as history and left it empty: {ask}"
+    S = world.n_states
+    for k, item in enumerate(history):
+        item = np.asarray(item)
+        if item.shape != (S,) or item.dtype.kind not in "iuf" or not np.isfinite(item).all():
+            return (f"history[{k}] is not {S} finite numbers (shape {item.shape}, dtype "
+                    f"{item.dtype}): history[k] is V_k, the values after k sweeps")
+    H = np.array(history, dtype=np.float64)  # (K, S): row k is V_k
+    if len(H) > 1 and np.all(H == H[-1]) and np.any(H[-1] != 0):
+        return ("every entry of history is the same array, the final values: append the new "
+                "values of each sweep (V_new), not one array that is then updated in place")
+    if np.any(H[0] != 0):
+        return f"history[0] is not V_0, all zeros: {ask}"
+    if len(H) == 1:
+        return f"history holds only V_0: {ask}"
+    # every V_{k+1} is one Bellman backup of V_k: max_a R(s, a) + gamma sum_s2 P(s2|s, a) V_k(s2)
+    backups = (world.R[None] + gamma * np.einsum("ast,kt->ksa", world.P, H[:-1])).max(axis=2)
+    wrong = np.abs(H[1:] - backups) > 1e-8 * np.maximum(1.0, np.abs(backups))
+    if wrong.any():
+        k, s = (int(i) for i in np.argwhere(wrong)[0])
+        return (f"history[{k + 1}] is not one sweep from history[{k}] (at "
+                f"{_state_words(world)((s,))}: one backup gives {backups[k, s]:.6g}, "
+                f"history[{k + 1}] holds {H[k + 1, s]:.6g}): {ask}, once per sweep")
+    if compare(np.asarray(V, dtype=np.float64), H[-1], atol=1e-9) is not None:
+        return "the last entry of history is not the V value_iteration returned: append the " \
+               "values of the last sweep too"
+    return None
+
+
+def _value_iteration_judge(case, expected, got):
+    """The values compared with the reference's; on a case with a history list, the history
+    too (the harness returns ``(V, history)`` there)."""
+    where = _world_of(case)
+    if "history" not in case.kwargs:
+        return compare(expected, got, VI_ATOL, where)
+    if not (isinstance(got, tuple) and len(got) == 2):
+        return "the answer could not be read back with its history"
+    V, history = got
+    return compare(expected[0], V, VI_ATOL, where) or \
+        _history_message(case.args[0], case.args[1], V, history)
+
+
+@lab.question("q2", name="value_iteration", points=3, forbid=PLANNING,
+              judge=_value_iteration_judge, harness=run_value_iteration, uses=["q1"],
+              title="Value iteration")
+def q2(world, gamma, tol=1e-8, history=None):
+    result = mdp.value_iteration(world, gamma, tol=1e-12, keep_history=history is not None)
+    if history is not None:
+        history.extend(result.history)
+    return result.V
 
 
 @q2.public_cases
@@ -72,6 +138,8 @@ def _():
         Case(robot_in_a_room(), 1.0, description="4x3 world, gamma = 1 (AIMA Figure 17.3)"),
         Case(robot_in_a_room(step_reward=-0.1), 0.9, description="4x3 world, r = -0.1, gamma = 0.9"),
         Case(frozen_lake("4x4"), 0.99, description="FrozenLake 4x4, gamma = 0.99"),
+        Case(robot_in_a_room(), 0.9, history=[],
+             description="4x3 world, gamma = 0.9, with a history list to fill"),
     ]
 
 
@@ -161,6 +229,10 @@ def _():
 # -- q6, q7: analysis (Berkeley CS188 Project 3 style) ---------------------------------------------
 NOT_POSSIBLE = "NOT POSSIBLE"
 MAX_SWEEPS = 10_000  # value iteration with gamma < 1 on these worlds needs a few hundred
+PLAN_TIME_LIMIT = 10.0  # s; a correct value_iteration plans these worlds in milliseconds
+_CONVERGE = ("With gamma < 1 every sweep shrinks the error by a factor gamma, so a correct "
+             "value_iteration stops after a few hundred: check that yours passes gamma to "
+             "q_from_values and stops once the largest change is below tol")
 
 
 class SweepLimit(list):
@@ -168,23 +240,45 @@ class SweepLimit(list):
 
     ``value_iteration(world, gamma, history=SweepLimit(gamma))`` appends every sweep's values
     to it; after ``MAX_SWEEPS`` sweeps it raises :class:`coursekit.mdp.NotConvergingError`
-    with a sentence saying so, instead of letting the notebook hang.
+    with a sentence saying so, instead of letting the notebook hang. A value_iteration that
+    never appends is not stopped that way, so used as a context manager it also sets a time
+    limit (:func:`coursekit.checking.time_limit`) on the block::
+
+        with SweepLimit(gamma) as history:
+            V = value_iteration(world, gamma, history=history)
     """
 
-    def __init__(self, gamma, max_sweeps: int = MAX_SWEEPS):
+    def __init__(self, gamma, max_sweeps: int = MAX_SWEEPS, seconds: float | None = None):
         super().__init__()
         self.gamma, self.max_sweeps = gamma, max_sweeps
+        self.seconds = PLAN_TIME_LIMIT if seconds is None else seconds
+        self._limit = None
 
     def append(self, V):
         if len(self) > self.max_sweeps:
             largest = float(np.max(np.abs(V))) if np.size(V) else 0.0
             raise mdp.NotConvergingError(
                 f"value_iteration has not converged after {self.max_sweeps:,} sweeps "
-                f"(gamma = {self.gamma:g}; the largest value is now {largest:.3g}). With "
-                f"gamma < 1 every sweep shrinks the error by a factor gamma, so a correct "
-                f"value_iteration stops after a few hundred: check that yours passes gamma to "
-                f"q_from_values and stops once the largest change is below tol")
+                f"(gamma = {self.gamma:g}; the largest value is now {largest:.3g}). {_CONVERGE}")
         super().append(V)
+
+    def _out_of_time(self) -> mdp.NotConvergingError:
+        filled = (f"after {len(self):,} sweeps (the largest value is now "
+                  f"{float(np.max(np.abs(self[-1]))):.3g})" if self else
+                  "and it has appended nothing to history (the text asks it to append V_0 "
+                  "and the values after every sweep)")
+        return mdp.NotConvergingError(
+            f"value_iteration has not returned within {self.seconds:g} s (gamma = "
+            f"{self.gamma:g}) {filled}. {_CONVERGE}")
+
+    def __enter__(self):
+        self._limit = time_limit(self.seconds, self._out_of_time)
+        self._limit.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        limit, self._limit = self._limit, None
+        return limit.__exit__(*exc)
 
 
 def _parameters(answer, names):
