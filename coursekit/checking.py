@@ -341,11 +341,16 @@ class Question:
     that calls a function answer on a case where the answer runs (e.g. building torch
     networks from the case's data and returning what the answer did to them); the
     reference goes through the same harness in the grader's process.
+    ``time_limit``: seconds a function answer may take on one case of :meth:`Lab.check`
+    before it is stopped (an answer whose loop never ends); ``slow_hint`` then says what to
+    look at. The grader has its own limit per check (``GradeOptions.cell_timeout``).
     """
 
     def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
                  partial=True, judge=None, where=None, title="", cell=None, uses=(),
-                 expects="numbers or numpy arrays", untouched=False, harness=None):
+                 expects="numbers or numpy arrays", untouched=False, harness=None,
+                 time_limit=None, slow_hint="it probably never stops: check the condition "
+                 "that ends its loop"):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
         self.id, self.name, self.points, self.reference = qid, name, float(points), reference
@@ -354,6 +359,7 @@ class Question:
         self.cell = cell or qid
         self.uses, self.expects, self.untouched = tuple(uses), expects, untouched
         self.harness = harness
+        self.time_limit, self.slow_hint = time_limit, slow_hint
         self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
         self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
 
@@ -491,10 +497,12 @@ class Lab:
         for case in q.cases():
             with _recording(self, q, namespace) as recorders:
                 outcome = _run_public_case(q, case, answer)
+            # an answer that never returns would take as long on every other case
+            last = outcome.message.startswith(("not implemented", _TOO_SLOW))
             if not outcome.passed:
                 outcome = _blame_dependency(recorders, outcome)
             outcomes.append(outcome)
-            if outcomes[-1].message.startswith("not implemented"):
+            if last:
                 break
         report = CheckReport(q, outcomes)
         if not quiet:
@@ -566,7 +574,9 @@ class _Recorder:
         self.error: BaseException | None = None
 
     def __call__(self, *args, **kwargs):
-        record = len(self.calls) < _MAX_RECORDED
+        # a call on NaN, infinite or huge inputs says nothing about this function: they came
+        # from the caller (e.g. a value iteration whose values grow without bound)
+        record = len(self.calls) < _MAX_RECORDED and _plausible(args + tuple(kwargs.values()))
         if record:
             try:
                 data = Case(*args, **kwargs).to_data()
@@ -575,7 +585,8 @@ class _Recorder:
         try:
             result = self.fn(*args, **kwargs)
         except BaseException as exc:  # noqa: BLE001 - re-raised; remembered to blame it
-            if self.error is None:
+            # (a time limit that ran out while this was running is not this function's error)
+            if self.error is None and not isinstance(exc, TimeLimitExceeded):
                 self.error = exc
             raise
         if record:
@@ -584,6 +595,18 @@ class _Recorder:
             except EncodeError as exc:
                 self.calls.append((data, exc))
         return result
+
+
+#: The largest input a recorded call may hold: the dependency's judge compares with an absolute
+#: tolerance (1e-6 and up), which tells a mistake from rounding (1e-16 of the values, times a
+#: few operations) only for values well below 1e9. No case's honest inputs come near it.
+_MAX_JUDGED_INPUT = 1e6
+
+
+def _plausible(values) -> bool:
+    """Whether the float arrays among ``values`` are finite and below _MAX_JUDGED_INPUT."""
+    return all(np.isfinite(v).all() and (v.size == 0 or np.abs(v).max() <= _MAX_JUDGED_INPUT)
+               for v in values if isinstance(v, np.ndarray) and v.dtype.kind == "f")
 
 
 class _recording:
@@ -637,6 +660,9 @@ def _blame_dependency(recorders: list[_Recorder], outcome: Outcome) -> Outcome:
     return outcome
 
 
+_TOO_SLOW = "stopped after"  # how the message of an answer that ran out of time begins
+
+
 def _run_public_case(q: Question, case: Case, answer) -> Outcome:
     if answer is _MISSING:
         return Outcome(False, f"{q.name} is not defined yet: run the cell that defines it",
@@ -650,15 +676,22 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
             if not callable(answer):
                 return Outcome(False, f"expected a function, got {type(answer).__name__}",
                                case.description)
+            limit = time_limit(q.time_limit) if q.time_limit else contextlib.nullcontext()
             if q.untouched:
                 args = copy.deepcopy(case.args)
-                got = answer(*args, **copy.deepcopy(case.kwargs))
+                with limit:
+                    got = answer(*args, **copy.deepcopy(case.kwargs))
                 changed = changed_arguments(case.args, args)
                 if changed:
                     return Outcome(False, q.changed_message(changed), case.description)
             else:
-                got = q.call(answer, case)
+                with limit:
+                    got = q.call(answer, case)
         got = decode(encode(got))  # exactly what the grader will see
+    except TimeLimitExceeded:
+        return Outcome(False, f"{_TOO_SLOW} {q.time_limit:g} s: {q.name} did not return on this "
+                       f"input (a correct one takes well under a second); {q.slow_hint}. The "
+                       "other checks were not run", case.description)
     except NotImplementedError:
         return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "
                        f"cell that defines {q.name} with your code", case.description)

@@ -208,6 +208,55 @@ def test_q2_checks_the_history_the_text_asks_for(answer, says):
     assert_passes_every_case(lab["q2"], cases, value_iteration)
 
 
+def _sums_over_actions(world, gamma, tol=1e-10, history=None):
+    """.sum(axis=1) for .max(axis=1): the values overflow to inf, then NaN, and
+    abs(nan) < tol is never true."""
+    V = np.zeros(world.n_states)
+    while True:
+        V_new = q_from_values(world, V, gamma).sum(axis=1)
+        if np.abs(V_new - V).max() < tol:
+            return V_new
+        V = V_new
+
+
+def test_check_stops_a_value_iteration_that_never_returns(monkeypatch):
+    import signal
+    import time
+    import warnings
+
+    monkeypatch.setattr(lab["q2"], "time_limit", 0.5)  # 10 s in the lab
+    start = time.monotonic()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the student's overflow
+        report = check("q2", _sums_over_actions, quiet=True)
+    assert time.monotonic() - start < 3
+    assert len(report.outcomes) == 1 and not report  # the other cases would time out too
+    message = report.outcomes[0].message
+    # not blamed on q_from_values (q1), which is right: the huge and NaN values come from q2
+    assert message.startswith("stopped after 0.5 s: value_iteration did not return on this "
+                              "input"), message
+    assert "np.abs(nan) < tol is never true" in message and "were not run" in message
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    assert signal.getsignal(signal.SIGALRM) is signal.SIG_DFL
+    assert check("q2", value_iteration, quiet=True)  # and the limit is gone again
+
+
+def test_check_stops_a_policy_iteration_that_swaps_forever(monkeypatch):
+    def swaps_forever(world, gamma):
+        policy = np.zeros(world.n_states, dtype=int)
+        while True:
+            try:
+                policy = 1 - policy  # ... and a student's except Exception does not hide it
+            except Exception:  # noqa: BLE001
+                pass
+
+    monkeypatch.setattr(lab["q5"], "time_limit", 0.3)
+    report = check("q5", swaps_forever, quiet=True)
+    assert len(report.outcomes) == 1
+    assert "two equally good actions can swap back and forth forever" in \
+        report.outcomes[0].message
+
+
 def test_sweep_limit_stops_a_value_iteration_that_ignores_history():
     """q6e's answer cell plans with the student's value_iteration (plan, with SweepLimit): one
     that ignores gamma diverges with answer_6e's living reward, and one that also ignores

@@ -61,6 +61,7 @@ def _():
 
 # -- q2: value iteration ---------------------------------------------------------------------------
 VI_ATOL = 1e-4  # value iteration's values against the reference's (tol 1e-12)
+VI_TIME_LIMIT = 10.0  # s per case in check(): a correct value_iteration needs ~0.03 s on each
 
 
 def run_value_iteration(answer, world, gamma, **kwargs):
@@ -124,6 +125,12 @@ def _value_iteration_judge(case, expected, got):
 
 @lab.question("q2", name="value_iteration", points=3, forbid=PLANNING,
               judge=_value_iteration_judge, harness=run_value_iteration, uses=["q1"],
+              time_limit=VI_TIME_LIMIT, slow_hint=(
+                  "it probably never stops. With gamma < 1 every sweep shrinks the largest "
+                  "change by a factor gamma, so a correct one stops after a few hundred "
+                  "sweeps. Values that keep growing become inf and then NaN, and "
+                  "np.abs(nan) < tol is never true: check each sweep (the max over actions) "
+                  "and the stopping test"),
               title="Value iteration")
 def q2(world, gamma, tol=1e-8, history=None):
     result = mdp.value_iteration(world, gamma, tol=1e-12, keep_history=history is not None)
@@ -215,7 +222,11 @@ def _policy_is_optimal(case, expected_policy, got):
 
 
 @lab.question("q5", name="policy_iteration", points=2, forbid=PLANNING, judge=_policy_is_optimal,
-              uses=["q1", "q3", "q4"], title="Policy iteration")
+              uses=["q1", "q3", "q4"], time_limit=VI_TIME_LIMIT, slow_hint=(
+                  "it probably never stops. Policy iteration ends when no action changes: "
+                  "change an action only where the greedy one is better by more than 1e-12, "
+                  "or two equally good actions can swap back and forth forever"),
+              title="Policy iteration")
 def q5(world, gamma):
     return mdp.policy_iteration(world, gamma).policy
 
