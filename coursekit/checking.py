@@ -551,7 +551,7 @@ def student_traceback(exc: BaseException) -> str:
     frames = [f for f in traceback.extract_tb(exc.__traceback__)
               if not f.filename.startswith(_PACKAGE_DIR)]
     text = "".join(traceback.format_list(frames[-3:]))
-    return f"{text}{type(exc).__name__}: {exc}".strip()
+    return f"{text}{type(exc).__name__}: {exc}".rstrip()  # (the first frame keeps its indent)
 
 
 def changed_arguments(before: tuple, after: tuple) -> list[int]:

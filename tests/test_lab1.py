@@ -297,3 +297,20 @@ def test_the_notebook_plans_under_a_sweep_limit(monkeypatch):
     exec(source, namespace)
     with pytest.raises(mdp.NotConvergingError, match="appended nothing to history"):
         namespace["plan"](discount_grid(step_reward=1.0, noise=0.0), 0.9)
+
+
+def test_a_traceback_keeps_the_indentation_of_its_first_frame():
+    def no_transpose(world, V, gamma):
+        return world.R + gamma * (world.P @ V)
+
+    namespace = globals()
+    good, namespace["q_from_values"] = namespace["q_from_values"], no_transpose
+    try:
+        report = check("q2", value_iteration, quiet=True)
+    finally:
+        namespace["q_from_values"] = good
+    lines = report.outcomes[0].message.splitlines()
+    assert lines[0] == "q_from_values (q1) raised an error on this input, fix it first:"
+    frames = [line for line in lines[1:] if "File " in line]
+    assert frames and all(line.startswith('  File "') for line in frames), lines
+    assert lines[-1].startswith("ValueError: operands could not be broadcast together")
