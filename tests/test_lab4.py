@@ -234,10 +234,32 @@ def test_a_policy_travels_as_data_and_is_judged_by_driving():
     assert not outcome.passed and "held-out tracks" in outcome.message
     camera = lab["q7"].judge_answer(lab["q7"].cases()[0], back)
     assert "must drive from the camera" in camera.message
-    assert "expected my_policy" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+    assert "my_policy is of type int: expected a trained Policy that drives from the camera" in \
+        lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
     report = str(check("q8", torch.nn.Linear(6, 5), quiet=True))  # my_rl_policy = ddpg.net
     assert "my_rl_policy is a torch.nn.modules.linear.Linear object: expected a trained " \
         "Policy" in report and "not its network" in report, report
+
+
+@pytest.mark.parametrize("qid, says, never", [
+    # q7 wants a camera policy: DDPG drives from the state, which q7 refuses
+    ("q7", "my_policy is a coursekit.driving.agents.networks.MLP object: expected a trained "
+           "Policy that drives from the camera, what train_cloning returns (plain cloning or a "
+           "DAgger round), not its network: assign e.g. my_policy = dagger_policy",
+     ("my_rl_policy", "ddpg")),
+    ("q8", "my_rl_policy is a coursekit.driving.agents.networks.MLP object: expected a trained "
+           "Policy, what a reinforcement-learning trainer returns (train_dqn, train_reinforce, "
+           "train_ddpg), not its network: assign e.g. my_rl_policy = ddpg, where ddpg = "
+           "train_ddpg(...)", ("my_policy", "train_cloning")),
+])
+def test_a_network_for_a_policy_gets_the_hint_of_its_own_question(qid, says, never):
+    """my_policy = ddpg.net (q7) and my_rl_policy = ddpg.net (q8): each hint names its own
+    variable and a policy that question accepts."""
+    report = check(qid, MLP(6, 1), quiet=True)  # what a policy's .net is
+    message = report.outcomes[0].message
+    assert not report and message == says, message
+    assert not any(word in message for word in never), message
+    assert says.split(": expected ")[1] in lab[qid].judge_answer(lab[qid].cases()[0], {}).message
 
 
 def test_a_forged_policy_is_refused_not_run():

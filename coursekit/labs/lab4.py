@@ -628,13 +628,22 @@ def _laps(policy) -> np.ndarray:
     return evaluate_policy(policy, heldout_tracks(HELDOUT), max_laps=1, max_steps=3000).laps
 
 
-def _policy_judge(name, camera):
+#: What q7 and q8 expect, in words, for the message when the answer is something else (a
+#: network, a trainer, a config): each names its own variable and a policy it accepts.
+CAMERA_POLICY_EXPECTED = ("a trained Policy that drives from the camera, what train_cloning "
+                          "returns (plain cloning or a DAgger round), not its network: assign "
+                          "e.g. my_policy = dagger_policy")
+RL_POLICY_EXPECTED = ("a trained Policy, what a reinforcement-learning trainer returns "
+                      "(train_dqn, train_reinforce, train_ddpg), not its network: assign e.g. "
+                      "my_rl_policy = ddpg, where ddpg = train_ddpg(...)")
+
+
+def _policy_judge(name, camera, expects):
     def judge(policy, needed=PASS_LAPS):
         from coursekit.driving.agents import Policy
 
         if not isinstance(policy, Policy):
-            return (f"expected {name} to be a trained Policy (what the trainers return), got "
-                    f"{type(policy).__name__}")
+            return f"{name} is of type {type(policy).__name__}: expected {expects}"
         if camera and policy.observation.get("mode") != "camera":
             return f"{name} must drive from the camera, not {policy.observation.get('mode')!r}"
         if not camera and policy.head not in ("q", "gaussian", "tanh"):
@@ -647,17 +656,13 @@ def _policy_judge(name, camera):
     return judge
 
 
-POLICY_EXPECTED = ("a trained Policy, what a trainer returns (train_cloning, dagger, "
-                   "train_dqn, train_reinforce, train_ddpg), not its network: assign e.g. "
-                   "my_rl_policy = ddpg, where ddpg = train_ddpg(...)")
-
-lab.question("q7", name="my_policy", points=4, kind="value", expects=POLICY_EXPECTED,
+lab.question("q7", name="my_policy", points=4, kind="value", expects=CAMERA_POLICY_EXPECTED,
              title="A camera policy that drives held-out tracks")(
-    _policy_judge("my_policy", camera=True))
+    _policy_judge("my_policy", camera=True, expects=CAMERA_POLICY_EXPECTED))
 lab.question("q8", name="my_rl_policy", points=2, kind="value", cell="q7",
-             expects=POLICY_EXPECTED,
+             expects=RL_POLICY_EXPECTED,
              title="A reinforcement-learning policy that drives held-out tracks")(
-    _policy_judge("my_rl_policy", camera=False))
+    _policy_judge("my_rl_policy", camera=False, expects=RL_POLICY_EXPECTED))
 
 
 @lab["q7"].public_cases
