@@ -155,7 +155,12 @@ WRONG = {
 MORE_WRONG = [("q4", _no_target_network, "target_net",
                ["4 transitions that all end off the road: the targets are the rewards"]),
               ("q3", lambda net, opt, x, y: ((net(x)[:, 0] - y) ** 2).mean().item(),
-               "after the update", [])]
+               "after the update", []),
+              # the missing minus sign is named (the one-car case's loss and gradient are 0)
+              ("q5", lambda lp, r, m, g: -reinforce_loss(lp, r, m, g),
+               "the sign is reversed: REINFORCE's loss is minus the return-weighted "
+               "log-probability",
+               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0"])]
 
 
 @pytest.mark.parametrize("qid", sorted(ANSWERS))

@@ -428,7 +428,8 @@ def _reinforce_mistake(mistake: str):
 
     baseline, normalise, to_go, masked = (
         mistake != m for m in ("no baseline", "not normalised", "whole return", "unmasked"))
-    assert not all((baseline, normalise, to_go, masked)), mistake
+    sign = -1.0 if mistake == "reversed sign" else 1.0
+    assert not (all((baseline, normalise, to_go, masked)) and sign == 1.0), mistake
 
     def loss(log_prob, rewards, mask, gamma):
         m = mask.float() if masked else torch.ones_like(log_prob)
@@ -440,7 +441,7 @@ def _reinforce_mistake(mistake: str):
         n = m.sum().clamp(min=1)
         if normalise:
             adv = adv / ((adv.pow(2).sum() / n).sqrt() + 1e-8)
-        return -(log_prob * adv * m).sum() / n
+        return -sign * (log_prob * adv * m).sum() / n
     return loss
 
 
@@ -466,6 +467,9 @@ def _judge_reinforce(case, expected, got):
 
 
 diagnose(_q5, _variants(_reinforce_mistake, {
+    "reversed sign": "the sign is reversed: REINFORCE's loss is minus the return-weighted "
+                     "log-probability, -(1/n) sum log pi(a_t|s_t) A_t, so that gradient descent "
+                     "on it makes the actions that did better than the baseline more likely",
     "whole return": "every step is weighted by the whole episode's return: use the "
                     "reward-to-go G_t, the rewards from step t on",
     "no baseline": "no baseline: subtract b_t, the mean of G_t over the cars still driving "
