@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "TimeLimitExceeded",
+__all__ = ["AnswerTypeError", "Case", "EncodeError", "Lab", "Outcome", "Question", "TimeLimitExceeded",
            "cached_by_data", "compare", "decode", "encode", "register_codec", "time_limit"]
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent)
@@ -55,6 +55,13 @@ _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 # ----------------------------------------------------------------------------------------------
 class EncodeError(TypeError):
     """A value cannot be turned into plain data."""
+
+
+class AnswerTypeError(TypeError):
+    """Raised by a question's harness when the answer returned something of the wrong kind
+    (a float where a torch scalar with a gradient is needed, say). The message says what came
+    back and what was expected; it is reported as it is, not as an error in the student's
+    code."""
 
 
 #: The most numbers an answer may hold in all (an honest Lab 3 net of 1024-512 hidden units has
@@ -698,6 +705,8 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
     except EncodeError as exc:
         what = f"{q.name} is {exc}:" if q.kind == "value" else f"{q.name} returned {exc};"
         return Outcome(False, f"{what} expected {q.expects}", case.description)
+    except AnswerTypeError as exc:  # the harness's own check of what came back
+        return Outcome(False, str(exc), case.description)
     except Exception as exc:  # noqa: BLE001 - the student's error, reported not raised
         return Outcome(False, "your code raised an error:\n" + student_traceback(exc),
                        case.description)

@@ -187,6 +187,27 @@ def test_q2_catches_interleaved_cameras_and_q6b_a_missing_tanh_on_several_sample
     assert not any(o.passed for o in report.outcomes)
 
 
+@pytest.mark.parametrize("qid, answer, says", [
+    ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g).item(),
+     "reinforce_loss returned a float (.item() and float() drop the gradient); expected the "
+     "loss, a torch scalar computed from log_prob (its gradient is what trains the policy)"),
+    ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g).detach(),
+     "reinforce_loss returned a tensor without a gradient (detached, or computed under "
+     "torch.no_grad()); expected the loss, a torch scalar"),
+    ("q5", lambda lp, r, m, g: lp * r,
+     "reinforce_loss returned a tensor of shape (2, 1); expected the loss, one number"),
+    ("q3", lambda net, optimiser, images, commands: None,
+     "<lambda> returned None; expected the loss, a float (loss.item())"),
+])
+def test_a_wrong_type_returned_is_said_as_such_not_as_an_error_in_the_code(qid, answer, says):
+    """The harness's own type check raised a TypeError that was reported as "your code raised
+    an error"; it says what came back and what was expected."""
+    report = check(qid, answer, quiet=True)
+    message = report.outcomes[0].message
+    assert not report and message.startswith(says), message
+    assert "raised an error" not in message and "TypeError" not in message
+
+
 def test_learner_checks_see_a_stale_gradient_and_an_untouched_target():
     def keeps_old_gradients(net, optimiser, images, commands):
         loss = ((net(images)[:, 0] - commands) ** 2).mean()

@@ -284,8 +284,8 @@ def _lab_harness(name: str | None):
 def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
     from IPython.display import display
 
-    from coursekit.checking import (Case, EncodeError, changed_arguments, encode,
-                                    student_traceback)
+    from coursekit.checking import (AnswerTypeError, Case, EncodeError, changed_arguments,
+                                    encode, student_traceback)
 
     request = json.loads(request_json)
     reply = {"nonce": nonce, "status": "ok"}
@@ -315,6 +315,8 @@ def _run_case(harness, namespace: dict, request_json: str, nonce: str) -> None:
         reply.update(status="error", message=f"{name} returned {exc}, which the grader "
                      "cannot read: return numbers, numpy arrays or the object the lab asks for.",
                      what=str(exc)[:300])
+    except AnswerTypeError as exc:  # the lab harness's check of what the answer returned
+        reply.update(status="wrong type", message=str(exc)[:2000])
     except BaseException as exc:  # noqa: BLE001 - SystemExit and KeyboardInterrupt too
         reply.update(status="error", message=student_traceback(exc)[-2000:])
     reply["calls"] = sorted(harness.sent)  # the same calls, as this process saw them

@@ -204,8 +204,10 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
                                  case.description)
         elif reply.get("status") != "ok":
             message = str(reply.get("message", ""))
-            by_case[j] = Outcome(False, message if reply.get("status") in ("timeout", "died")
-                                 else f"{reply.get('status')}: {message}", case.description)
+            # (a timeout, a dead kernel and a wrong type returned are sentences already)
+            by_case[j] = Outcome(False, message if reply.get("status") in (
+                "timeout", "died", "wrong type") else f"{reply.get('status')}: {message}",
+                case.description)
         elif _forbidden_for(q, reply.get("forbidden") or ()):
             called = _forbidden_for(q, reply["forbidden"])
             by_case[j] = Outcome(False, f"The answer calls coursekit's own {_say(called)}; "

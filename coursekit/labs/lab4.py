@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coursekit.checking import Case, Lab, cached_by_data, compare
+from coursekit.checking import AnswerTypeError, Case, Lab, cached_by_data, compare
 
 lab = Lab("lab4_driving")
 check = lab.check
@@ -182,17 +182,31 @@ def _parameters(net) -> dict:
     return {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
 
 
+def _returned(value) -> str:
+    """What an answer returned, in words: its type (and a tensor's shape)."""
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        return f"a tensor of shape {tuple(value.shape)}"
+    if value is None:
+        return "None"
+    kind = type(value)
+    name = kind.__name__ if kind.__module__ == "builtins" else f"{kind.__module__}.{kind.__name__}"
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
 def _loss(value, name):
     import torch
 
     if isinstance(value, torch.Tensor):
         if value.numel() != 1:
-            raise TypeError(f"{name} must return the loss, one number; got a tensor of shape "
-                            f"{tuple(value.shape)}")
+            raise AnswerTypeError(f"{name} returned {_returned(value)}; expected the loss, one "
+                                  "number (a float)")
         return float(value.detach())
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         return float(value)
-    raise TypeError(f"{name} must return the loss as a float, got {type(value).__name__}")
+    raise AnswerTypeError(f"{name} returned {_returned(value)}; expected the loss, a float "
+                          "(loss.item())")
 
 
 def run_update(answer, nets: dict, trained: str, batch, *extra):
@@ -413,9 +427,18 @@ def run_reinforce_case(answer, log_prob, rewards, mask, gamma):
     lp = torch.tensor(np.asarray(log_prob, dtype=np.float32), requires_grad=True)
     loss = answer(lp, torch.as_tensor(np.asarray(rewards, dtype=np.float32)),
                   torch.as_tensor(np.asarray(mask, dtype=bool)), gamma)
-    if not isinstance(loss, torch.Tensor) or loss.numel() != 1 or not loss.requires_grad:
-        raise TypeError("reinforce_loss must return the loss as a torch scalar computed from "
-                        "log_prob (its gradient is what trains the policy)")
+    expected = ("expected the loss, a torch scalar computed from log_prob (its gradient is "
+                "what trains the policy)")
+    if not isinstance(loss, torch.Tensor):
+        drops = " (.item() and float() drop the gradient)" if isinstance(
+            loss, (int, float, np.integer, np.floating)) and not isinstance(loss, bool) else ""
+        raise AnswerTypeError(f"reinforce_loss returned {_returned(loss)}{drops}; {expected}")
+    if loss.numel() != 1:
+        raise AnswerTypeError(f"reinforce_loss returned {_returned(loss)}; expected the loss, "
+                              "one number: the mean over the driving steps")
+    if not loss.requires_grad:
+        raise AnswerTypeError("reinforce_loss returned a tensor without a gradient (detached, "
+                              f"or computed under torch.no_grad()); {expected}")
     loss.backward()
     return float(loss.detach()), lp.grad.numpy().copy()
 
