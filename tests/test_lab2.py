@@ -236,6 +236,25 @@ def test_analysis_judges(qid, right, wrong, says):
         assert "%" not in message and "collects" not in message, message
 
 
+def test_the_text_before_q8a_asks_and_does_not_tell():
+    """Q8a asks at which exit the greedy agent (epsilon = 0) ends up: the text above it may say
+    what to look at, not the conclusion (it said "usually a, the nearest ... the greedy agent
+    goes left every time, and it never finds out about b" and "With epsilon = 0 it hardly
+    learns at all")."""
+    import re
+
+    student = make_student_notebook(read_lab(SOLUTION))
+    ids = [c.metadata.get("coursekit", {}).get("id") for c in student.cells]
+    text = "\n".join(c.source for c in student.cells[:ids.index("q8a")]
+                     if c.cell_type == "markdown")
+    section = text[text.index("Exploration matters"):]
+    for telling in [r"usually a\b", r"goes left every time", r"never finds out about b",
+                    r"epsilon = 0\$,? it (hardly|never|does not) learn", r"ends? up (at|in) a\b",
+                    r"greedy agent (always )?(goes|takes) (left|a\b)"]:
+        assert not re.search(telling, section), telling
+    assert "look at the greedy action in S" in section  # it still says what to look at
+
+
 def train_q_learning(world, episodes, alpha, epsilon, gamma, seed, max_steps=1000,
                      mistake=None):
     """A student's Q-learning agent, with one of the mistakes the text warns about."""
