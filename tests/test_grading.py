@@ -855,7 +855,10 @@ def _reproduces(fn, q, cases, key=None) -> bool:
         n = _arity(q)
         if n is None or n < required or (n > len(params) and not star):
             return False
-        return all(_passes_case(fn, None, q, case, key) for case in cases)
+        # A case's keyword arguments are extras the text asks of the answer (Lab 1 q2's
+        # history list): a function that answers the other cases still earns their points.
+        plain = [case for case in cases if not case.kwargs]
+        return bool(plain) and all(_passes_case(fn, None, q, case, key) for case in plain)
     for recipe in _recipes(cases[0].args, required, len(params)):
         if all(_passes_case(fn, recipe, q, case, key) for case in cases):
             return True
