@@ -28,11 +28,14 @@ trusted.
 from __future__ import annotations
 
 import base64
+import contextlib
 import copy
 import functools
 import hashlib
 import math
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Case", "EncodeError", "Lab", "Outcome", "Question", "cached_by_data", "compare",
-           "decode", "encode", "register_codec"]
+__all__ = ["AnswerTypeError", "Case", "EncodeError", "Lab", "Outcome", "Question", "TimeLimitExceeded",
+           "cached_by_data", "compare", "decode", "encode", "register_codec", "time_limit"]
 
 _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 
@@ -52,6 +55,13 @@ _PACKAGE_DIR = str(Path(__file__).resolve().parent)
 # ----------------------------------------------------------------------------------------------
 class EncodeError(TypeError):
     """A value cannot be turned into plain data."""
+
+
+class AnswerTypeError(TypeError):
+    """Raised by a question's harness when the answer returned something of the wrong kind
+    (a float where a torch scalar with a gradient is needed, say). The message says what came
+    back and what was expected; it is reported as it is, not as an error in the student's
+    code."""
 
 
 #: The most numbers an answer may hold in all (an honest Lab 3 net of 1024-512 hidden units has
@@ -245,6 +255,49 @@ def compare(expected, got, atol: float = 1e-6, where: Callable[[tuple], str] | N
 
 
 # ----------------------------------------------------------------------------------------------
+# A time limit on a student's code
+# ----------------------------------------------------------------------------------------------
+class TimeLimitExceeded(BaseException):
+    """Raised in code that ran past its :func:`time_limit`. A ``BaseException``, as
+    ``KeyboardInterrupt`` is, so that a student's ``except Exception`` does not swallow it."""
+
+
+def _timer_free() -> bool:
+    """Whether :func:`time_limit` can arm its timer here: SIGALRM exists (POSIX), this is the
+    main thread (only it receives signals; a Jupyter kernel runs its cells there) and no other
+    real-time timer is running (an outer limit already guards the code)."""
+    return hasattr(signal, "setitimer") and \
+        threading.current_thread() is threading.main_thread() and \
+        signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float, error: Callable[[], BaseException] = TimeLimitExceeded):
+    """Raise ``error()`` in the block once it has run for ``seconds`` of wall-clock time, and
+    again every second after that if the code catches it.
+
+    An interval timer (``signal.setitimer``) interrupts the code between two bytecodes, also in
+    a loop that never calls anything of ours, so an answer that never returns is stopped
+    wherever it is. Where no timer can be armed (see :func:`_timer_free`: Windows, another
+    thread, an outer limit already running) the block runs without a limit of its own.
+    """
+    if not _timer_free():
+        yield
+        return
+
+    def on_alarm(signum, frame):
+        raise error()
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds, 1.0)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+# ----------------------------------------------------------------------------------------------
 # Questions
 # ----------------------------------------------------------------------------------------------
 @dataclass
@@ -295,11 +348,16 @@ class Question:
     that calls a function answer on a case where the answer runs (e.g. building torch
     networks from the case's data and returning what the answer did to them); the
     reference goes through the same harness in the grader's process.
+    ``time_limit``: seconds a function answer may take on one case of :meth:`Lab.check`
+    before it is stopped (an answer whose loop never ends); ``slow_hint`` then says what to
+    look at. The grader has its own limit per check (``GradeOptions.cell_timeout``).
     """
 
     def __init__(self, qid, name, points, reference, kind="function", forbid=(), atol=1e-6,
                  partial=True, judge=None, where=None, title="", cell=None, uses=(),
-                 expects="numbers or numpy arrays", untouched=False, harness=None):
+                 expects="numbers or numpy arrays", untouched=False, harness=None,
+                 time_limit=None, slow_hint="it probably never stops: check the condition "
+                 "that ends its loop"):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
         self.id, self.name, self.points, self.reference = qid, name, float(points), reference
@@ -308,6 +366,7 @@ class Question:
         self.cell = cell or qid
         self.uses, self.expects, self.untouched = tuple(uses), expects, untouched
         self.harness = harness
+        self.time_limit, self.slow_hint = time_limit, slow_hint
         self._public: Callable[[], list[Case]] = lambda: [Case()] if kind == "value" else []
         self.hidden: list[Callable[[np.random.Generator], list[Case]]] = []
 
@@ -445,10 +504,12 @@ class Lab:
         for case in q.cases():
             with _recording(self, q, namespace) as recorders:
                 outcome = _run_public_case(q, case, answer)
+            # an answer that never returns would take as long on every other case
+            last = outcome.message.startswith(("not implemented", _TOO_SLOW))
             if not outcome.passed:
                 outcome = _blame_dependency(recorders, outcome)
             outcomes.append(outcome)
-            if outcomes[-1].message.startswith("not implemented"):
+            if last:
                 break
         report = CheckReport(q, outcomes)
         if not quiet:
@@ -497,7 +558,7 @@ def student_traceback(exc: BaseException) -> str:
     frames = [f for f in traceback.extract_tb(exc.__traceback__)
               if not f.filename.startswith(_PACKAGE_DIR)]
     text = "".join(traceback.format_list(frames[-3:]))
-    return f"{text}{type(exc).__name__}: {exc}".strip()
+    return f"{text}{type(exc).__name__}: {exc}".rstrip()  # (the first frame keeps its indent)
 
 
 def changed_arguments(before: tuple, after: tuple) -> list[int]:
@@ -520,7 +581,9 @@ class _Recorder:
         self.error: BaseException | None = None
 
     def __call__(self, *args, **kwargs):
-        record = len(self.calls) < _MAX_RECORDED
+        # a call on NaN, infinite or huge inputs says nothing about this function: they came
+        # from the caller (e.g. a value iteration whose values grow without bound)
+        record = len(self.calls) < _MAX_RECORDED and _plausible(args + tuple(kwargs.values()))
         if record:
             try:
                 data = Case(*args, **kwargs).to_data()
@@ -529,7 +592,8 @@ class _Recorder:
         try:
             result = self.fn(*args, **kwargs)
         except BaseException as exc:  # noqa: BLE001 - re-raised; remembered to blame it
-            if self.error is None:
+            # (a time limit that ran out while this was running is not this function's error)
+            if self.error is None and not isinstance(exc, TimeLimitExceeded):
                 self.error = exc
             raise
         if record:
@@ -538,6 +602,18 @@ class _Recorder:
             except EncodeError as exc:
                 self.calls.append((data, exc))
         return result
+
+
+#: The largest input a recorded call may hold: the dependency's judge compares with an absolute
+#: tolerance (1e-6 and up), which tells a mistake from rounding (1e-16 of the values, times a
+#: few operations) only for values well below 1e9. No case's honest inputs come near it.
+_MAX_JUDGED_INPUT = 1e6
+
+
+def _plausible(values) -> bool:
+    """Whether the float arrays among ``values`` are finite and below _MAX_JUDGED_INPUT."""
+    return all(np.isfinite(v).all() and (v.size == 0 or np.abs(v).max() <= _MAX_JUDGED_INPUT)
+               for v in values if isinstance(v, np.ndarray) and v.dtype.kind == "f")
 
 
 class _recording:
@@ -591,6 +667,9 @@ def _blame_dependency(recorders: list[_Recorder], outcome: Outcome) -> Outcome:
     return outcome
 
 
+_TOO_SLOW = "stopped after"  # how the message of an answer that ran out of time begins
+
+
 def _run_public_case(q: Question, case: Case, answer) -> Outcome:
     if answer is _MISSING:
         return Outcome(False, f"{q.name} is not defined yet: run the cell that defines it",
@@ -604,21 +683,30 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
             if not callable(answer):
                 return Outcome(False, f"expected a function, got {type(answer).__name__}",
                                case.description)
+            limit = time_limit(q.time_limit) if q.time_limit else contextlib.nullcontext()
             if q.untouched:
                 args = copy.deepcopy(case.args)
-                got = answer(*args, **copy.deepcopy(case.kwargs))
+                with limit:
+                    got = answer(*args, **copy.deepcopy(case.kwargs))
                 changed = changed_arguments(case.args, args)
                 if changed:
                     return Outcome(False, q.changed_message(changed), case.description)
             else:
-                got = q.call(answer, case)
+                with limit:
+                    got = q.call(answer, case)
         got = decode(encode(got))  # exactly what the grader will see
+    except TimeLimitExceeded:
+        return Outcome(False, f"{_TOO_SLOW} {q.time_limit:g} s: {q.name} did not return on this "
+                       f"input (a correct one takes well under a second); {q.slow_hint}. The "
+                       "other checks were not run", case.description)
     except NotImplementedError:
         return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "
                        f"cell that defines {q.name} with your code", case.description)
     except EncodeError as exc:
         what = f"{q.name} is {exc}:" if q.kind == "value" else f"{q.name} returned {exc};"
         return Outcome(False, f"{what} expected {q.expects}", case.description)
+    except AnswerTypeError as exc:  # the harness's own check of what came back
+        return Outcome(False, str(exc), case.description)
     except Exception as exc:  # noqa: BLE001 - the student's error, reported not raised
         return Outcome(False, "your code raised an error:\n" + student_traceback(exc),
                        case.description)

@@ -155,7 +155,12 @@ WRONG = {
 MORE_WRONG = [("q4", _no_target_network, "target_net",
                ["4 transitions that all end off the road: the targets are the rewards"]),
               ("q3", lambda net, opt, x, y: ((net(x)[:, 0] - y) ** 2).mean().item(),
-               "after the update", [])]
+               "after the update", []),
+              # the missing minus sign is named (the one-car case's loss and gradient are 0)
+              ("q5", lambda lp, r, m, g: -reinforce_loss(lp, r, m, g),
+               "the sign is reversed: REINFORCE's loss is minus the return-weighted "
+               "log-probability",
+               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0"])]
 
 
 @pytest.mark.parametrize("qid", sorted(ANSWERS))
@@ -180,6 +185,27 @@ def test_q2_catches_interleaved_cameras_and_q6b_a_missing_tanh_on_several_sample
     assert not multi.passed and "interleaved" in multi.message
     report = lab.check("q6b", _without_tanh, quiet=True)
     assert not any(o.passed for o in report.outcomes)
+
+
+@pytest.mark.parametrize("qid, answer, says", [
+    ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g).item(),
+     "reinforce_loss returned a float (.item() and float() drop the gradient); expected the "
+     "loss, a torch scalar computed from log_prob (its gradient is what trains the policy)"),
+    ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g).detach(),
+     "reinforce_loss returned a tensor without a gradient (detached, or computed under "
+     "torch.no_grad()); expected the loss, a torch scalar"),
+    ("q5", lambda lp, r, m, g: lp * r,
+     "reinforce_loss returned a tensor of shape (2, 1); expected the loss, one number"),
+    ("q3", lambda net, optimiser, images, commands: None,
+     "<lambda> returned None; expected the loss, a float (loss.item())"),
+])
+def test_a_wrong_type_returned_is_said_as_such_not_as_an_error_in_the_code(qid, answer, says):
+    """The harness's own type check raised a TypeError that was reported as "your code raised
+    an error"; it says what came back and what was expected."""
+    report = check(qid, answer, quiet=True)
+    message = report.outcomes[0].message
+    assert not report and message.startswith(says), message
+    assert "raised an error" not in message and "TypeError" not in message
 
 
 def test_learner_checks_see_a_stale_gradient_and_an_untouched_target():
@@ -234,10 +260,32 @@ def test_a_policy_travels_as_data_and_is_judged_by_driving():
     assert not outcome.passed and "held-out tracks" in outcome.message
     camera = lab["q7"].judge_answer(lab["q7"].cases()[0], back)
     assert "must drive from the camera" in camera.message
-    assert "expected my_policy" in lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
+    assert "my_policy is of type int: expected a trained Policy that drives from the camera" in \
+        lab["q7"].judge_answer(lab["q7"].cases()[0], 3).message
     report = str(check("q8", torch.nn.Linear(6, 5), quiet=True))  # my_rl_policy = ddpg.net
     assert "my_rl_policy is a torch.nn.modules.linear.Linear object: expected a trained " \
         "Policy" in report and "not its network" in report, report
+
+
+@pytest.mark.parametrize("qid, says, never", [
+    # q7 wants a camera policy: DDPG drives from the state, which q7 refuses
+    ("q7", "my_policy is a coursekit.driving.agents.networks.MLP object: expected a trained "
+           "Policy that drives from the camera, what train_cloning returns (plain cloning or a "
+           "DAgger round), not its network: assign e.g. my_policy = dagger_policy",
+     ("my_rl_policy", "ddpg")),
+    ("q8", "my_rl_policy is a coursekit.driving.agents.networks.MLP object: expected a trained "
+           "Policy, what a reinforcement-learning trainer returns (train_dqn, train_reinforce, "
+           "train_ddpg), not its network: assign e.g. my_rl_policy = ddpg, where ddpg = "
+           "train_ddpg(...)", ("my_policy", "train_cloning")),
+])
+def test_a_network_for_a_policy_gets_the_hint_of_its_own_question(qid, says, never):
+    """my_policy = ddpg.net (q7) and my_rl_policy = ddpg.net (q8): each hint names its own
+    variable and a policy that question accepts."""
+    report = check(qid, MLP(6, 1), quiet=True)  # what a policy's .net is
+    message = report.outcomes[0].message
+    assert not report and message == says, message
+    assert not any(word in message for word in never), message
+    assert says.split(": expected ")[1] in lab[qid].judge_answer(lab[qid].cases()[0], {}).message
 
 
 def test_a_forged_policy_is_refused_not_run():

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coursekit.checking import Case, Lab, cached_by_data, compare
+from coursekit.checking import AnswerTypeError, Case, Lab, cached_by_data, compare
 
 lab = Lab("lab4_driving")
 check = lab.check
@@ -182,17 +182,31 @@ def _parameters(net) -> dict:
     return {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
 
 
+def _returned(value) -> str:
+    """What an answer returned, in words: its type (and a tensor's shape)."""
+    import torch
+
+    if isinstance(value, torch.Tensor):
+        return f"a tensor of shape {tuple(value.shape)}"
+    if value is None:
+        return "None"
+    kind = type(value)
+    name = kind.__name__ if kind.__module__ == "builtins" else f"{kind.__module__}.{kind.__name__}"
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
 def _loss(value, name):
     import torch
 
     if isinstance(value, torch.Tensor):
         if value.numel() != 1:
-            raise TypeError(f"{name} must return the loss, one number; got a tensor of shape "
-                            f"{tuple(value.shape)}")
+            raise AnswerTypeError(f"{name} returned {_returned(value)}; expected the loss, one "
+                                  "number (a float)")
         return float(value.detach())
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         return float(value)
-    raise TypeError(f"{name} must return the loss as a float, got {type(value).__name__}")
+    raise AnswerTypeError(f"{name} returned {_returned(value)}; expected the loss, a float "
+                          "(loss.item())")
 
 
 def run_update(answer, nets: dict, trained: str, batch, *extra):
@@ -413,9 +427,18 @@ def run_reinforce_case(answer, log_prob, rewards, mask, gamma):
     lp = torch.tensor(np.asarray(log_prob, dtype=np.float32), requires_grad=True)
     loss = answer(lp, torch.as_tensor(np.asarray(rewards, dtype=np.float32)),
                   torch.as_tensor(np.asarray(mask, dtype=bool)), gamma)
-    if not isinstance(loss, torch.Tensor) or loss.numel() != 1 or not loss.requires_grad:
-        raise TypeError("reinforce_loss must return the loss as a torch scalar computed from "
-                        "log_prob (its gradient is what trains the policy)")
+    expected = ("expected the loss, a torch scalar computed from log_prob (its gradient is "
+                "what trains the policy)")
+    if not isinstance(loss, torch.Tensor):
+        drops = " (.item() and float() drop the gradient)" if isinstance(
+            loss, (int, float, np.integer, np.floating)) and not isinstance(loss, bool) else ""
+        raise AnswerTypeError(f"reinforce_loss returned {_returned(loss)}{drops}; {expected}")
+    if loss.numel() != 1:
+        raise AnswerTypeError(f"reinforce_loss returned {_returned(loss)}; expected the loss, "
+                              "one number: the mean over the driving steps")
+    if not loss.requires_grad:
+        raise AnswerTypeError("reinforce_loss returned a tensor without a gradient (detached, "
+                              f"or computed under torch.no_grad()); {expected}")
     loss.backward()
     return float(loss.detach()), lp.grad.numpy().copy()
 
@@ -428,7 +451,8 @@ def _reinforce_mistake(mistake: str):
 
     baseline, normalise, to_go, masked = (
         mistake != m for m in ("no baseline", "not normalised", "whole return", "unmasked"))
-    assert not all((baseline, normalise, to_go, masked)), mistake
+    sign = -1.0 if mistake == "reversed sign" else 1.0
+    assert not (all((baseline, normalise, to_go, masked)) and sign == 1.0), mistake
 
     def loss(log_prob, rewards, mask, gamma):
         m = mask.float() if masked else torch.ones_like(log_prob)
@@ -440,7 +464,7 @@ def _reinforce_mistake(mistake: str):
         n = m.sum().clamp(min=1)
         if normalise:
             adv = adv / ((adv.pow(2).sum() / n).sqrt() + 1e-8)
-        return -(log_prob * adv * m).sum() / n
+        return -sign * (log_prob * adv * m).sum() / n
     return loss
 
 
@@ -466,6 +490,9 @@ def _judge_reinforce(case, expected, got):
 
 
 diagnose(_q5, _variants(_reinforce_mistake, {
+    "reversed sign": "the sign is reversed: REINFORCE's loss is minus the return-weighted "
+                     "log-probability, -(1/n) sum log pi(a_t|s_t) A_t, so that gradient descent "
+                     "on it makes the actions that did better than the baseline more likely",
     "whole return": "every step is weighted by the whole episode's return: use the "
                     "reward-to-go G_t, the rewards from step t on",
     "no baseline": "no baseline: subtract b_t, the mean of G_t over the cars still driving "
@@ -628,13 +655,22 @@ def _laps(policy) -> np.ndarray:
     return evaluate_policy(policy, heldout_tracks(HELDOUT), max_laps=1, max_steps=3000).laps
 
 
-def _policy_judge(name, camera):
+#: What q7 and q8 expect, in words, for the message when the answer is something else (a
+#: network, a trainer, a config): each names its own variable and a policy it accepts.
+CAMERA_POLICY_EXPECTED = ("a trained Policy that drives from the camera, what train_cloning "
+                          "returns (plain cloning or a DAgger round), not its network: assign "
+                          "e.g. my_policy = dagger_policy")
+RL_POLICY_EXPECTED = ("a trained Policy, what a reinforcement-learning trainer returns "
+                      "(train_dqn, train_reinforce, train_ddpg), not its network: assign e.g. "
+                      "my_rl_policy = ddpg, where ddpg = train_ddpg(...)")
+
+
+def _policy_judge(name, camera, expects):
     def judge(policy, needed=PASS_LAPS):
         from coursekit.driving.agents import Policy
 
         if not isinstance(policy, Policy):
-            return (f"expected {name} to be a trained Policy (what the trainers return), got "
-                    f"{type(policy).__name__}")
+            return f"{name} is of type {type(policy).__name__}: expected {expects}"
         if camera and policy.observation.get("mode") != "camera":
             return f"{name} must drive from the camera, not {policy.observation.get('mode')!r}"
         if not camera and policy.head not in ("q", "gaussian", "tanh"):
@@ -647,17 +683,13 @@ def _policy_judge(name, camera):
     return judge
 
 
-POLICY_EXPECTED = ("a trained Policy, what a trainer returns (train_cloning, dagger, "
-                   "train_dqn, train_reinforce, train_ddpg), not its network: assign e.g. "
-                   "my_rl_policy = ddpg, where ddpg = train_ddpg(...)")
-
-lab.question("q7", name="my_policy", points=4, kind="value", expects=POLICY_EXPECTED,
+lab.question("q7", name="my_policy", points=4, kind="value", expects=CAMERA_POLICY_EXPECTED,
              title="A camera policy that drives held-out tracks")(
-    _policy_judge("my_policy", camera=True))
+    _policy_judge("my_policy", camera=True, expects=CAMERA_POLICY_EXPECTED))
 lab.question("q8", name="my_rl_policy", points=2, kind="value", cell="q7",
-             expects=POLICY_EXPECTED,
+             expects=RL_POLICY_EXPECTED,
              title="A reinforcement-learning policy that drives held-out tracks")(
-    _policy_judge("my_rl_policy", camera=False))
+    _policy_judge("my_rl_policy", camera=False, expects=RL_POLICY_EXPECTED))
 
 
 @lab["q7"].public_cases
