@@ -1250,5 +1250,58 @@ def test_load_policy_reads_data_only_and_save_is_atomic(tmp_path):
         load_policy(huge)
 
 
+def test_scan_is_safe_in_the_batch_threads():
+    """The batch scans submissions in threads; on CPython 3.11 two ``ast.parse`` at once can
+    raise "AST constructor recursion depth mismatch" (gh-106905: the garbage collector runs a
+    finaliser mid-parse and the other thread parses), which once made an honest flagged
+    submission a grader error. Provoked here: finalisers in cycles, a tiny switch interval."""
+    import gc
+
+    from coursekit.grading.scan import scan
+
+    code = ["\n".join(f"def f{i}(x):\n    return [(a, {{b: (c, d)}}) for a in x for b in a if b]"
+                      for i in range(50)) + "\nimport gc\n"]
+
+    class Cycle:
+        def __init__(self):
+            self.me = self
+
+        def __del__(self):
+            for _ in range(50):
+                pass
+
+    errors, stop = [], threading.Event()
+
+    def parse():
+        try:
+            for _ in range(60):
+                assert scan(code) == ([], ["import gc"])
+        except Exception as exc:  # noqa: BLE001
+            errors.append(repr(exc))
+
+    def garbage():
+        while not stop.is_set():
+            for _ in range(200):
+                Cycle()
+            time.sleep(0.0005)
+
+    interval, threshold = sys.getswitchinterval(), gc.get_threshold()
+    sys.setswitchinterval(1e-6)
+    gc.set_threshold(100, 5, 5)
+    try:
+        threads = [threading.Thread(target=parse) for _ in range(3)]
+        collector = threading.Thread(target=garbage)
+        for t in [collector, *threads]:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        stop.set()
+        collector.join()
+        sys.setswitchinterval(interval)
+        gc.set_threshold(*threshold)
+    assert not errors, errors[:3]
+
+
 if __name__ == "__main__" and sys.argv[1:] == ["search"]:
     print(json.dumps(_search()))

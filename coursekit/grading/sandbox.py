@@ -36,6 +36,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from coursekit.grading.scan import parse
+
 __all__ = ["GradeOptions", "lab_views", "run_in_sandbox", "sandbox_available"]
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]  # coursekit/
@@ -79,7 +81,7 @@ def _is_question_decorator(node: ast.expr) -> bool:
 def view_source(source: str, filename: str = "<lab>") -> str:
     """A lab module's source as the kernel may see it: each ``@lab.question`` reference
     answer's body becomes ``raise LookupError`` and ``check`` only says the grader checks."""
-    tree = ast.parse(source, filename)
+    tree = parse(source, filename)
     for node in ast.walk(tree):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and \
                 any(_is_question_decorator(d) for d in node.decorator_list):

@@ -18,14 +18,27 @@ check and scores 0 (status ``tampering``).
 from __future__ import annotations
 
 import ast
+import threading
 
-__all__ = ["HIDING_CALLS", "HIDING_MODULES", "HIDING_ATTRIBUTES", "scan"]
+__all__ = ["HIDING_CALLS", "HIDING_MODULES", "HIDING_ATTRIBUTES", "parse", "scan"]
 
 HIDING_CALLS = {"exec", "eval", "compile", "__import__"}
 HIDING_MODULES = {"importlib", "ctypes", "gc", "inspect", "builtins", "marshal", "types"}
 HIDING_ATTRIBUTES = {"__code__", "__globals__", "__closure__", "__subclasses__", "__builtins__",
                      "_getframe", "f_back", "f_globals", "f_locals", "settrace", "setprofile",
                      "gi_frame", "tb_frame", "co_consts"}
+
+
+# CPython 3.11 keeps the depth counter of the AST constructor in one shared place (gh-106905):
+# two threads parsing at once (a batch grades in threads) can make ``ast.parse`` raise
+# "AST constructor recursion depth mismatch". The grader's parses take turns.
+_PARSING = threading.Lock()
+
+
+def parse(source: str, filename: str = "<unknown>") -> ast.Module:
+    """``ast.parse``, safe to call from the batch's threads."""
+    with _PARSING:
+        return ast.parse(source, filename)
 
 
 def _parse_cells(code: list[str]):
@@ -35,7 +48,7 @@ def _parse_cells(code: list[str]):
         cleaned = "\n".join(line for line in text.splitlines()
                             if not line.lstrip().startswith(("%", "!")))
         try:
-            yield ast.parse(cleaned)
+            yield parse(cleaned)
         except SyntaxError:
             continue
 

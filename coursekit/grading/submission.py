@@ -101,6 +101,11 @@ def _forbidden_for(q, calls) -> list[str]:
     return sorted(c for c in calls if c in names)
 
 
+_LOST = {"timeout": "ran past its time limit and ignored the interrupt",
+         "died": "killed the kernel",
+         "memory": "ran out of memory (MemoryError)"}
+
+
 def _say(called: list[str]) -> str:
     """The forbidden calls in words: the public functions, helpers only if nothing else."""
     public = [c for c in called if not c.rsplit(".", 1)[-1].startswith("_")]
@@ -165,11 +170,10 @@ def grade_submission(path: str, lab_path: str, options: GradeOptions) -> dict:
             if label in answered:
                 answer_calls.setdefault(label, set()).update(calls)
             if e.get("lost"):
-                record["notes"].append(
-                    f"The cell {label} " + ("ran past its time limit and ignored the interrupt"
-                                            if e["lost"] == "timeout" else "killed the kernel") +
-                    ", so it was skipped and the kernel restarted without it.")
-                status = "kernel died" if e["lost"] == "died" else "cell timeout"
+                record["notes"].append(f"The cell {label} " + _LOST[e["lost"]] +
+                                       ", so it was skipped and the kernel restarted without it.")
+                status = {"died": "kernel died", "memory": "out of memory"}.get(
+                    e["lost"], "cell timeout")
             elif e.get("interrupted"):
                 record["notes"].append(
                     f"The cell {label} ran past its time limit ({options.cell_timeout:g} s) and "

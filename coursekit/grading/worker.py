@@ -18,8 +18,11 @@ user) can read neither the job nor this process's memory. The worker
 
 A cell that runs past its timeout is interrupted (``KeyboardInterrupt``): what it assigned
 before stays in the kernel. A cell that ignores the interrupt, kills the kernel (``os._exit``,
-a segfault) is skipped: the kernel is restarted and the cells run again without it, so the
-questions that work still earn points. Expected answers never enter this process: the grader
+a segfault) or ends in ``MemoryError`` is skipped: the kernel is restarted and the cells run
+again without it, so the questions that work still earn points. (A kernel that raised
+``MemoryError`` keeps what it allocated, and under the address-space limit what fails next
+depends on how much the imports took, torch's above all: a fresh kernel without the cell is
+the same for every submission.) Expected answers never enter this process: the grader
 compares results in its own process.
 """
 
@@ -75,6 +78,10 @@ def _not_dumpable() -> None:
 
         PR_SET_DUMPABLE = 4
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_DUMPABLE, 0, 0, 0, 0)
+
+
+class _CellOutOfMemory(Exception):
+    """A student's cell ended in MemoryError: the kernel is restarted without it."""
 
 
 class _Session:
@@ -184,6 +191,9 @@ def _run_job(job: dict) -> None:
                         continue
                     lost = ("cell", i)
                     session.run_student(cell["source"])
+                    if not session.interrupted and \
+                            str(session.last_error).startswith("MemoryError"):
+                        raise _CellOutOfMemory
                     if i not in reported:
                         reported.add(i)
                         emit({"type": "cell", "index": i, "label": cell["label"],
@@ -227,14 +237,17 @@ def _run_job(job: dict) -> None:
                 emit({"type": "done", "output_bytes": max(session.output_bytes,
                                                           session.printed)})
                 return
-        except (CellTimeoutError, DeadKernelError, RuntimeError, TimeoutError) as exc:
-            what = "timeout" if isinstance(exc, (CellTimeoutError, TimeoutError)) else "died"
+        except (CellTimeoutError, DeadKernelError, RuntimeError, TimeoutError,
+                _CellOutOfMemory) as exc:
+            what = "timeout" if isinstance(exc, (CellTimeoutError, TimeoutError)) else \
+                "memory" if isinstance(exc, _CellOutOfMemory) else "died"
             kind, index = lost or ("cell", -1)
             if kind == "cell":
                 skip.add(index)
                 reported.add(index)
                 emit({"type": "cell", "index": index, "label": cells[index]["label"] if index >= 0
-                      else "start", "error": f"kernel {what}", "lost": what,
+                      else "start", "error": "MemoryError" if what == "memory" else
+                      f"kernel {what}", "lost": what,
                       "calls": sorted(session.calls)})
             else:
                 # One endless or fatal check condemns its question's remaining checks too:
