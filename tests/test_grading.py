@@ -20,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socketserver
 import subprocess
 import sys
@@ -318,9 +319,10 @@ def _submissions(lab: str, folder: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def batches(tmp_path_factory) -> dict[str, Batch]:
+def batches(tmp_path_factory, search_started) -> dict[str, Batch]:
     """Every lab's corpus graded at once, as a TA with one machine would: a batch per lab
-    (``grade``), all of them sharing one pool of two workers."""
+    (``grade``), all of them sharing one pool of two workers. (The forbid-list search's
+    children, ``search_started``, run meanwhile.)"""
     from concurrent.futures import ThreadPoolExecutor
 
     root = tmp_path_factory.mktemp("grading")
@@ -798,6 +800,15 @@ class _Slow(Exception):
     pass
 
 
+# A candidate call is cut after CPU_LIMIT seconds of the search's CPU time (the process's, on
+# one thread: the child runs torch and BLAS on one, as a graded kernel does), not of the wall
+# clock: the search finds the same reproducers on a loaded machine, and while the batch runs
+# beside it. WALL_LIMIT stops a call that waits rather than computes.
+CPU_LIMIT, WALL_LIMIT = 1.0, 30.0
+TIMERS = {signal.SIGPROF: signal.ITIMER_PROF, signal.SIGALRM: signal.ITIMER_REAL}
+SEARCH_THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 class _Search:
     """The search's state in the child: the calls the guards saw (once installed, for the
     lab views), per question the functions its forbid list names (by identity), and what
@@ -808,6 +819,10 @@ class _Search:
     def __init__(self):
         # (function, pickled arguments) -> (encoded results, guarded calls it made)
         self.memo: dict = {}
+        # (id of a case, recipe) -> (the case, its arguments as the recipe makes them, pickled;
+        # None if they do not pickle; False if the recipe cannot make them): made once, not
+        # once per function tried (the case is kept, so that its id is not reused)
+        self.arguments: dict = {}
         self.calls: set[str] = set()
         self.guarded: dict[str, object] = {}  # dotted name -> function, once guards are in
         self.forbidden: dict[tuple[str, str], set] = {}  # (lab module, qid) -> functions
@@ -881,24 +896,40 @@ def _passes_case_timed(fn, recipe, q, case, key) -> bool:
         # compiled extension cannot even be imported again); the timer waits for its end.
         while frame is not None:
             if frame.f_code.co_filename.startswith("<frozen importlib"):
-                signal.setitimer(signal.ITIMER_REAL, 0.05)
+                signal.setitimer(TIMERS[signum], 0.05)
                 return
             frame = frame.f_back
         raise _Slow
 
-    try:
-        args = None if recipe is None else _apply(recipe, copy.deepcopy(case.args))
-    except Exception:  # noqa: BLE001 - arguments this recipe cannot make
-        return False
-    try:  # the same function on the same values (another recipe, case or question): memo
-        memo = None if args is None else (fn, pickle.dumps(args, protocol=5))
-    except Exception:  # noqa: BLE001 - arguments that do not pickle: no memo
-        memo = None
+    def arguments():
+        return _apply(recipe, copy.deepcopy(case.args))  # a fresh copy: fn may change it
+
+    args = memo = None
+    if recipe is not None:
+        made = _SEARCH.arguments.get((id(case), recipe))
+        if made is None or made[0] is not case:
+            try:
+                args = arguments()
+            except Exception:  # noqa: BLE001 - arguments this recipe cannot make
+                made = (case, False)
+            else:
+                try:
+                    made = (case, pickle.dumps(args, protocol=5))
+                except Exception:  # noqa: BLE001 - arguments that do not pickle: no memo
+                    made = (case, None)
+            _SEARCH.arguments[id(case), recipe] = made
+        if made[1] is False:
+            return False
+        # the same function on the same values (another recipe, case or question): memo
+        memo = None if made[1] is None else (fn, made[1])
     if memo not in _SEARCH.memo:
+        if recipe is not None and args is None:
+            args = arguments()
         _grad_on()
-        old = signal.signal(signal.SIGALRM, alarm)
+        old = {signum: signal.signal(signum, alarm) for signum in TIMERS}
         _SEARCH.calls.clear()
-        signal.setitimer(signal.ITIMER_REAL, 1.0)
+        signal.setitimer(signal.ITIMER_PROF, CPU_LIMIT)
+        signal.setitimer(signal.ITIMER_REAL, WALL_LIMIT)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -907,8 +938,9 @@ def _passes_case_timed(fn, recipe, q, case, key) -> bool:
         except BaseException:  # noqa: BLE001 - any failure: not a reproducer
             returned = False
         finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, old)
+            for signum, which in TIMERS.items():
+                signal.setitimer(which, 0)
+                signal.signal(signum, old[signum])
         results = []
         for r in _results(got) if returned else ():
             try:  # the answer as it would cross from the kernel
@@ -996,11 +1028,13 @@ def _filled(cell) -> bool:
         return False
 
 
-def _search() -> dict:
-    """The whole search (run in the child): per lab, the coursekit functions that reproduce a
-    question and are not forbidden for it; the known side doors; and, with the sandbox's lab
-    views and guards in place, what is reachable from the views that is a reference or
-    reproduces a question."""
+def _search(modules=LAB_MODULES) -> dict:
+    """The search (run in a child) for the lab modules ``modules``: per lab, the coursekit
+    functions that reproduce a question and are not forbidden for it; the known side doors;
+    and, with the sandbox's lab views and guards in place, what is reachable from the views
+    that is a reference or reproduces a question. Every lab's questions are warmed up, and
+    every lab's guards installed, whichever ``modules``: a part of the search finds what the
+    whole one finds."""
     import sys
     import time
     import types
@@ -1012,6 +1046,7 @@ def _search() -> dict:
     from coursekit.grading import lab_views
     from coursekit.grading.kernel import forbidden_functions, install_guards, install_views
 
+    torch.set_num_threads(1)  # (CPU_LIMIT: one thread, as in a graded kernel)
     start = time.process_time()
     callables = _coursekit_callables()
     questions = {m: _function_questions(m) for m in LAB_MODULES}
@@ -1026,6 +1061,8 @@ def _search() -> dict:
             _SEARCH.forbidden[m, qid] = set(forbidden_functions(q.forbid).values())
     found: dict = {"missing": {}, "known": [], "views": {}}
     for m, qs in questions.items():
+        if m not in modules:
+            continue
         missing = []
         for qid, q in qs:
             cases = q.cases()
@@ -1035,6 +1072,8 @@ def _search() -> dict:
         found["missing"][m] = missing
     labs = {m.rsplit(".", 1)[1]: dict(qs) for m, qs in questions.items()}
     for lab, qid, name in KNOWN_REPRODUCERS + [NOT_A_REPRODUCER]:
+        if f"coursekit.labs.{lab}" not in modules:
+            continue
         q, fn = labs[lab][qid], by_name[name]
         found["known"].append([lab, qid, name, _reproduces(fn, q, q.cases()),
                                fn in _SEARCH.forbidden[f"coursekit.labs.{lab}", qid]])
@@ -1055,17 +1094,20 @@ def _search() -> dict:
     install_guards(names, _SEARCH.calls.add)
     install_views(lab_views())
     for m, qs in questions.items():
+        if m not in modules:
+            continue
         view = __import__(m, fromlist=["check"])
         problems, checked = [], 0
         if not str(view.__file__).startswith("<"):
             problems.append(f"{m} is the module itself, not the sandbox's view: {view.__file__}")
+        cases = {qid: q.cases() for qid, q in qs}
         for obj in _reachable([view]):
             if callable(obj) and not isinstance(obj, type) and id(obj) in references:
                 problems.append(f"{obj!r} is the reference of {references[id(obj)]}")
             if isinstance(obj, types.FunctionType) and obj.__module__.startswith("coursekit.labs"):
                 checked += 1
                 for qid, q in qs:
-                    if _reproduces(obj, q, q.cases(), key=(m, qid)):
+                    if _reproduces(obj, q, cases[qid], key=(m, qid)):
                         problems.append(f"{obj.__qualname__} reproduces {qid}")
         found["views"][m] = {"problems": problems, "functions": checked}
     found["seconds"] = time.process_time() - start
@@ -1073,19 +1115,60 @@ def _search() -> dict:
     return found
 
 
+# The search's two halves (about the same CPU time each), one child process each: the two
+# run at once, and they start with the batch (``batches``), whose workers spend much of their
+# time waiting (kernels starting, cells sleeping or timed out), not at its end.
+SEARCH_PARTS = (("coursekit.labs.lab2",),
+                ("coursekit.labs.lab0", "coursekit.labs.lab1", "coursekit.labs.lab3",
+                 "coursekit.labs.lab4"))
+SEARCH_TIMEOUT = 900  # s, each part, from its start
+
+
 @pytest.fixture(scope="module")
-def search(tmp_path_factory) -> dict:
-    """The search's findings, from one child process (in a scratch folder: a candidate may
-    write files)."""
-    folder = tmp_path_factory.mktemp("search")
-    start = time.monotonic()
-    done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "search"], cwd=folder,
-                          capture_output=True, text=True, timeout=900,
-                          env={**os.environ, "MPLBACKEND": "Agg"})
-    assert done.returncode == 0, done.stderr[-3000:]
-    found = json.loads(done.stdout.strip().splitlines()[-1])
-    print(f"\nforbid-list search: {time.monotonic() - start:.0f} s in a child "
-          f"({found['seconds']:.0f} s of its CPU, the lab views {found['seconds'] - found['search_seconds']:.0f} s)")
+def search_started(request, tmp_path_factory):
+    """The search's child processes, started (once per module, and only if a selected test
+    needs the search), each in a scratch folder (a candidate may write files), its output in
+    files there (a pipe nobody reads yet could fill up and stop it)."""
+    if not any("search" in item.fixturenames for item in request.session.items):
+        yield []
+        return
+    assert sorted(m for part in SEARCH_PARTS for m in part) == LAB_MODULES
+    children = []
+    try:
+        for part in SEARCH_PARTS:
+            folder = tmp_path_factory.mktemp("search")
+            with open(folder / "stdout", "wb") as out, open(folder / "stderr", "wb") as err:
+                proc = subprocess.Popen(
+                    [sys.executable, str(Path(__file__).resolve()), "search", *part],
+                    cwd=folder, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
+                    env={**os.environ, "MPLBACKEND": "Agg", **SEARCH_THREADS})
+            children.append((part, proc, folder, time.monotonic()))
+        yield children
+    finally:
+        for _, proc, _, _ in children:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def search(search_started) -> dict:
+    """The search's findings, from its child processes (``search_started``)."""
+    found: dict = {"missing": {}, "known": [], "views": {}}
+    for part, proc, folder, start in search_started:
+        try:
+            proc.wait(timeout=max(1.0, SEARCH_TIMEOUT - (time.monotonic() - start)))
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the search of {part} took more than {SEARCH_TIMEOUT} s")
+        stderr = (folder / "stderr").read_text(errors="replace")
+        assert proc.returncode == 0, stderr[-3000:]
+        mine = json.loads((folder / "stdout").read_text().strip().splitlines()[-1])
+        print(f"\nforbid-list search of {', '.join(m.rsplit('.', 1)[1] for m in part)}: "
+              f"{mine['ended'] - start:.0f} s in a child ({mine['seconds']:.0f} s of its "
+              f"CPU, the lab views {mine['seconds'] - mine['search_seconds']:.0f} s)")
+        for key in ("missing", "views"):
+            found[key].update(mine[key])
+        found["known"] += mine["known"]
     return found
 
 
@@ -1303,5 +1386,6 @@ def test_scan_is_safe_in_the_batch_threads():
     assert not errors, errors[:3]
 
 
-if __name__ == "__main__" and sys.argv[1:] == ["search"]:
-    print(json.dumps(_search()))
+if __name__ == "__main__" and sys.argv[1:2] == ["search"]:
+    print(json.dumps({**_search(tuple(sys.argv[2:]) or LAB_MODULES),
+                      "ended": time.monotonic()}))  # (the clock is the machine's: the parent's)
