@@ -800,6 +800,11 @@ class _Slow(Exception):
     pass
 
 
+class _Decided(BaseException):
+    """A candidate called a guarded function that every question it is tried on forbids: the
+    sandbox's guards would see that call, so it cannot count, and it is stopped there."""
+
+
 # A candidate call is cut after CPU_LIMIT seconds of the search's CPU time (the process's, on
 # one thread: the child runs torch and BLAS on one, as a graded kernel does), not of the wall
 # clock: the search finds the same reproducers on a loaded machine, and while the batch runs
@@ -824,11 +829,27 @@ class _Search:
         # once per function tried (the case is kept, so that its id is not reused)
         self.arguments: dict = {}
         self.calls: set[str] = set()
+        # guarded functions that every question of the lab searched forbids (by name), and
+        # whether a candidate is running (the references and judges call guarded ones too)
+        self.decided: set[str] = set()
+        self.running = False
         self.guarded: dict[str, object] = {}  # dotted name -> function, once guards are in
         self.forbidden: dict[tuple[str, str], set] = {}  # (lab module, qid) -> functions
 
     def forbidden_called(self, key, calls) -> bool:
         return any(self.guarded.get(name) in self.forbidden[key] for name in calls)
+
+    def announce(self, name: str) -> None:
+        """A guard's report: the call is recorded; one that decides the candidate stops it
+        (not inside an import: a module cut in half would stay broken)."""
+        self.calls.add(name)
+        if self.running and name in self.decided:
+            frame = sys._getframe(1)
+            while frame is not None:
+                if frame.f_code.co_filename.startswith("<frozen importlib"):
+                    return
+                frame = frame.f_back
+            raise _Decided
 
 
 _SEARCH = _Search()
@@ -933,11 +954,13 @@ def _passes_case_timed(fn, recipe, q, case, key) -> bool:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
+                _SEARCH.running = True
                 got = q.call(fn, case) if args is None else fn(*args)
             returned = True
         except BaseException:  # noqa: BLE001 - any failure: not a reproducer
             returned = False
         finally:
+            _SEARCH.running = False
             for signum, which in TIMERS.items():
                 signal.setitimer(which, 0)
                 signal.signal(signum, old[signum])
@@ -1091,7 +1114,7 @@ def _search(modules=LAB_MODULES) -> dict:
             references[id(q.reference)] = (m, qid)
     names = sorted({d for qs in questions.values() for _, q in qs for d in q.forbid})
     _SEARCH.guarded = forbidden_functions(names)
-    install_guards(names, _SEARCH.calls.add)
+    install_guards(names, _SEARCH.announce)
     install_views(lab_views())
     for m, qs in questions.items():
         if m not in modules:
@@ -1101,6 +1124,11 @@ def _search(modules=LAB_MODULES) -> dict:
         if not str(view.__file__).startswith("<"):
             problems.append(f"{m} is the module itself, not the sandbox's view: {view.__file__}")
         cases = {qid: q.cases() for qid, q in qs}
+        # A view's function that calls one of these cannot count for any question of the lab
+        # (a lab's experiments start with value iteration): it is stopped at that call, not
+        # run to the end or to the timer.
+        _SEARCH.decided = {name for name, fn in _SEARCH.guarded.items()
+                           if all(fn in _SEARCH.forbidden[m, qid] for qid, _ in qs)}
         for obj in _reachable([view]):
             if callable(obj) and not isinstance(obj, type) and id(obj) in references:
                 problems.append(f"{obj!r} is the reference of {references[id(obj)]}")
@@ -1115,7 +1143,7 @@ def _search(modules=LAB_MODULES) -> dict:
     return found
 
 
-# The search's two halves (about the same CPU time each), one child process each: the two
+# The search in two parts (about 70 and 100 s of CPU), one child process each: the two
 # run at once, and they start with the batch (``batches``), whose workers spend much of their
 # time waiting (kernels starting, cells sleeping or timed out), not at its end.
 SEARCH_PARTS = (("coursekit.labs.lab2",),
