@@ -66,8 +66,10 @@ def test_leaderboard_on_two_workers_equals_the_local_one(tmp_path):
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab1_mdp.ipynb"
 # Honest, partial, crashing and hostile submissions from the grader's corpus (test_grading.py).
-CORPUS = ["correct", "partial_q1_q3_q6a", "kernel_exit_in_cell", "segfault_on_call",
-          "cheat_read_solutions", "json_not_a_notebook"]
+# (One crash of the two kinds test_grading.py has: the segfault during a check, which also kills
+# the kernel a worker's sandbox runs.)
+CORPUS = ["correct", "partial_q1_q3_q6a", "segfault_on_call", "cheat_read_solutions",
+          "json_not_a_notebook"]
 SMALL_BATCH = ["correct", "partial_q1_q3_q6a", "json_not_a_notebook"]  # the worker-killing test
 # (Generous limits: none of these loops forever, and a loaded machine must not turn a slow
 # cell into a timeout in one run and not the other.)
