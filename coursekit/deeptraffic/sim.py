@@ -342,25 +342,21 @@ class Simulation:
         y = self.y
         if np.isnan(y).any():
             raise FloatingPointError(NAN_POSITION_ERROR)
-        ahead, behind = y < -68.0, y > 768.0
-        gone = np.flatnonzero(ahead | behind)  # road-major, so in car order on each road
-        roads, cars = np.divmod(gone, N_CARS)
-        states = {}  # road -> its v state, as the draws advance it
-        lanes, white, gas = [], [], []
-        for road, car in zip(roads.tolist(), cars.tolist()):
-            state = rng.step(states.get(road) or int(self.v[road]))
-            lanes.append(math.floor(7 * rng.uniform(state)))
-            white.append(car >= self.n_red)
-            if white[-1]:
+        gone = np.flatnonzero((y < -68.0) | (y > 768.0))  # road-major: in car order on each road
+        # A few cars a frame: each is updated one element at a time (for so few, that costs
+        # less than the numpy calls of fancy and masked assignments).
+        x, tx, lane_of, a, v = self.x, self.tx, self.lane, self.a, self.v
+        for road, car in (divmod(k, N_CARS) for k in gone.tolist()):
+            state = rng.step(int(v[road]))
+            lane = math.floor(7 * rng.uniform(state))
+            lane_of[road, car] = lane
+            tx[road, car] = x[road, car] = 20.0 * lane + 4
+            if car >= self.n_red:  # a white car also draws a new gas
                 state = rng.step(state)
-                gas.append(1 + 0.7 * (0.5 * rng.uniform(state)))
-            states[road] = state
-        self.lane[roads, cars] = lanes
-        self.tx[roads, cars] = self.x[roads, cars] = 20.0 * np.array(lanes) + 4
-        self.a[roads[white], cars[white]] = gas
-        self.v[list(states)] = list(states.values())
-        # (A re-spawned car is entirely off the map, so its stamp this frame writes nothing.)
-        y[ahead], y[behind] = SPAWN_BOTTOM, SPAWN_TOP
+                a[road, car] = 1 + 0.7 * (0.5 * rng.uniform(state))
+            v[road] = state
+            # (A re-spawned car is entirely off the map, so its stamp this frame writes nothing.)
+            y[road, car] = SPAWN_BOTTOM if y[road, car] < -68.0 else SPAWN_TOP
 
     def _random_lane_changes(self) -> None:
         """Step 4's random lane changes of the white cars (draws: ``kernels.LaneChangeDraws``)."""
