@@ -42,6 +42,8 @@ exactly the 4 rows from its top row r0, and the 4 safety rows are exactly r0 - 1
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coursekit.deeptraffic import rng
@@ -107,6 +109,7 @@ class RoadMaps:
         self._tops = np.full((R, H, W), OFF_MAP, dtype=np.int8)  # _stamp_tops's work map
         roads = np.arange(R)
         self.base = (roads * H * W + pr * W + pc).astype(np.float64)
+        self._base_list = self.base.astype(np.int64).tolist()  # (Python ints, for column_free)
         self._base_col = self.base[:, None]
         # EMPTY 100, the cars' speeds at stamp time, EGO_AGAIN the ego's second stamp, OFF_MAP NaN.
         self.values = np.zeros((R, _SLOTS))
@@ -295,6 +298,26 @@ class RoadMaps:
         """Map values at flat cell indices (float) of the given roads (broadcast together)."""
         codes = self._codes_flat.take(flat.astype(np.intp))
         return self._values_flat.take(codes + self._value_base[roads])
+
+    def column_free(self, requests) -> list[bool]:
+        """The cell check of a lane change (``Simulation.try_lane_change``), for a few cars:
+        whether every cell of column ``(x + 7.5)/20 + s`` at rows ``y/10 + f``, for f = -3a,
+        -3a + 1, ... while f < 4, is free. ``requests``: one tuple (road, x, y, a, s) per car.
+
+        One car at a time in Python floats (the same doubles as numpy's), stopping at the first
+        blocked cell: for the 20 or so random requests of a 500-road frame this costs less than
+        a dozen numpy calls on (requests, 12) arrays. A cell is free when it holds ``EMPTY``:
+        every other code's value is NaN or a speed ``c*a`` (at most 2 * 2.02), never >= 100.
+        """
+        codes, W, base = memoryview(self._codes_flat), self.width, self._base_list
+        out = []
+        for road, xi, yi, ai, si in requests:
+            col = base[road] + math.floor((xi + 7.5) / 20 + si)
+            f = -3 * ai
+            while f < 4 and codes[col + W * math.floor(yi / 10 + f)] == EMPTY:
+                f += 1
+            out.append(f >= 4)
+        return out
 
     def road_values(self) -> np.ndarray:
         """Every road's map of values, shape (n_roads, 70 patches, 7 lanes): 100 empty, else

@@ -67,6 +67,10 @@ from coursekit.deeptraffic.kernels import EGO_AGAIN, EMPTY, OFF_MAP, LaneChangeD
 __all__ = ["EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation", "check_actions"]
 
 
+# Up to this many lane-change requests are checked car by car in Python, more in numpy.
+FEW_REQUESTS = 48
+
+
 def _seed_states(seeds) -> np.ndarray:
     """Vectorised ``rng.seed_state`` (JavaScript remainder, then <= 0 -> += 2**31 - 2)."""
     seeds = np.asarray(seeds)
@@ -380,19 +384,25 @@ class Simulation:
             s = np.broadcast_to(s, roads.shape)
         flat = roads * N_CARS + cars
         x, y, a, lane = self.x.take(flat), self.y.take(flat), self.a.take(flat), self.lane.take(flat)
-        ok = np.abs(x - (20 * lane + 4)) < 0.5
-        col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
-        # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
-        # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
-        # padded map, rows -13..88).
-        f = np.ones((len(roads), 12))
-        f[:, 0] = -3 * a
-        np.cumsum(f, axis=1, out=f)
-        cells = np.floor(y[:, None] / 10 + f)
-        cells *= self.map.width
-        cells += col[:, None]
-        free = self.map.read_cells(roads[:, None], cells) >= 100
-        ok &= np.all(free | (f >= 4), axis=1)
+        if len(roads) <= FEW_REQUESTS:  # car by car in Python (see RoadMaps.column_free)
+            requests = zip(roads.tolist(), x.tolist(), y.tolist(), a.tolist(), s.tolist())
+            aligned = [abs(xi - (20 * li + 4)) < 0.5 for xi, li in zip(x.tolist(), lane.tolist())]
+            ok = np.array(aligned, dtype=bool)
+            ok[ok] = self.map.column_free([r for r, al in zip(requests, aligned) if al])
+        else:
+            ok = np.abs(x - (20 * lane + 4)) < 0.5
+            col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
+            # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
+            # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
+            # padded map, rows -13..88).
+            f = np.ones((len(roads), 12))
+            f[:, 0] = -3 * a
+            np.cumsum(f, axis=1, out=f)
+            cells = np.floor(y[:, None] / 10 + f)
+            cells *= self.map.width
+            cells += col[:, None]
+            free = self.map.read_cells(roads[:, None], cells) >= 100
+            ok &= np.all(free | (f >= 4), axis=1)
         roads, cars = roads[ok], cars[ok]
         self.lane[roads, cars] += s[ok].astype(np.int64)
         self.tx[roads, cars] = 20.0 * self.lane[roads, cars] + 4
