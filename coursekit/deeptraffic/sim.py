@@ -111,8 +111,7 @@ class Simulation:
         self.map = RoadMaps(R, config)
         self._lane_change_draws = LaneChangeDraws(R, len(self.white_cars))
         # Scratch arrays, reused every frame (allocating them costs as much as filling them).
-        self._scratch = [np.empty((R, N_CARS)) for _ in range(2)]
-        self._snap = np.empty((R, N_CARS), dtype=bool)
+        self._scratch = np.empty((R, N_CARS))
         # Learning-input offsets: row offsets h = -A..B-1, lane offsets g = -L..L.
         L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
         self._in_rows = np.arange(-A, B, dtype=np.float64)
@@ -274,7 +273,7 @@ class Simulation:
         y = self.y
         if self.track_passed:
             behind_before = y[:, 1:] >= EGO_Y
-        step = np.subtract(self.speed, self.scroll, out=self._scratch[0])
+        step = np.subtract(self.speed, self.scroll, out=self._scratch)
         y -= step
         if self.track_passed:
             behind_now = y[:, 1:] >= EGO_Y
@@ -282,14 +281,20 @@ class Simulation:
                             - (behind_before & ~behind_now).sum(1))
 
     def _slide(self) -> None:
-        """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer."""
-        x = self.x
-        d, dist = self._scratch[0], self._scratch[1]
-        np.subtract(self.tx, x, out=d)
-        np.less(np.abs(d, out=dist), LATERAL_STEP, out=self._snap)
-        x += np.copysign(LATERAL_STEP, d, out=d)
-        np.copyto(x, self.tx, where=self._snap)
-        self._changing = not self._snap.all()
+        """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer.
+
+        Only the cars with x != tx move (a few hundred of 10,000 on 500 roads): for the others
+        the rule leaves x where it is, so they are left out."""
+        if not (self.x.flags.c_contiguous and self.tx.flags.c_contiguous):  # (replaced by views)
+            self.x, self.tx = np.ascontiguousarray(self.x), np.ascontiguousarray(self.tx)
+        x, tx = self.x.reshape(-1), self.tx.reshape(-1)  # views
+        cars = np.flatnonzero(x != tx)
+        x_now, target = x.take(cars), tx.take(cars)
+        d = target - x_now
+        snap = np.abs(d) < LATERAL_STEP
+        x_now += np.copysign(LATERAL_STEP, d)
+        x[cars] = np.where(snap, target, x_now)
+        self._changing = not snap.all()
 
     def ego_decision_inputs(self):
         """Steps 6 and 8 on an ego decision frame: stamp the ego again, read its input.
@@ -406,7 +411,7 @@ class Simulation:
         roads, cars = roads[ok], cars[ok]
         self.lane[roads, cars] += s[ok].astype(np.int64)
         self.tx[roads, cars] = 20.0 * self.lane[roads, cars] + 4
-        if ok.any():
+        if roads.size:
             self._changing = True
 
     # ------------------------------------------------------------------------------------------
