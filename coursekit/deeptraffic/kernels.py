@@ -356,8 +356,9 @@ class LaneChangeDraws:
         none = np.empty(0, dtype=np.intp)
         # Only a draw above LANE_CHANGE_STATE (U about 0.985) can pass a threshold
         # 0.99 + 0.004*c >= 0.99 (c >= 0 up to a rounding error: a white car's gas is positive).
-        # On a few roads that is rare: then one maximum says there is nothing to do.
-        if states.max() <= LANE_CHANGE_STATE:
+        # On a few roads that is rare: then one maximum says there is nothing to do (on many
+        # roads some draw is above it in almost every frame: the maximum would be wasted).
+        if len(v) < FEW_ROADS and states.max() <= LANE_CHANGE_STATE:
             return v_next, none, none, none
         maybe = np.flatnonzero(states > LANE_CHANGE_STATE)
         roads, j = np.divmod(maybe, nw)
