@@ -62,7 +62,14 @@ from coursekit.deeptraffic.config import (
     DeepTrafficConfig,
     check_actions,
 )
-from coursekit.deeptraffic.kernels import EGO_AGAIN, EMPTY, OFF_MAP, LaneChangeDraws, RoadMaps
+from coursekit.deeptraffic.kernels import (
+    EGO_AGAIN,
+    EMPTY,
+    FEW_ROADS,
+    OFF_MAP,
+    LaneChangeDraws,
+    RoadMaps,
+)
 
 __all__ = ["EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation", "check_actions"]
 
@@ -283,17 +290,23 @@ class Simulation:
     def _slide(self) -> None:
         """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer.
 
-        Only the cars with x != tx move (a few hundred of 10,000 on 500 roads): for the others
-        the rule leaves x where it is, so they are left out."""
-        if not (self.x.flags.c_contiguous and self.tx.flags.c_contiguous):  # (replaced by views)
-            self.x, self.tx = np.ascontiguousarray(self.x), np.ascontiguousarray(self.tx)
-        x, tx = self.x.reshape(-1), self.tx.reshape(-1)  # views
-        cars = np.flatnonzero(x != tx)
-        x_now, target = x.take(cars), tx.take(cars)
-        d = target - x_now
+        On many roads only the cars with x != tx are moved (a few hundred of 10,000 on 500
+        roads; the rule leaves the others where they are); on a few roads, where each numpy
+        call costs more than its arithmetic, every car is, in fewer calls."""
+        if self.n_roads < FEW_ROADS:
+            x, tx = self.x, self.tx
+        else:
+            if not (self.x.flags.c_contiguous and self.tx.flags.c_contiguous):  # (views)
+                self.x, self.tx = np.ascontiguousarray(self.x), np.ascontiguousarray(self.tx)
+            x_all = self.x.reshape(-1)  # a view
+            cars = np.flatnonzero(x_all != self.tx.reshape(-1))
+            x, tx = x_all.take(cars), self.tx.reshape(-1).take(cars)
+        d = tx - x
         snap = np.abs(d) < LATERAL_STEP
-        x_now += np.copysign(LATERAL_STEP, d)
-        x[cars] = np.where(snap, target, x_now)
+        x += np.copysign(LATERAL_STEP, d)
+        np.copyto(x, tx, where=snap)
+        if self.n_roads >= FEW_ROADS:
+            x_all[cars] = x
         self._changing = not snap.all()
 
     def ego_decision_inputs(self):
