@@ -62,9 +62,20 @@ from coursekit.deeptraffic.config import (
     DeepTrafficConfig,
     check_actions,
 )
-from coursekit.deeptraffic.kernels import EGO_AGAIN, EMPTY, OFF_MAP, LaneChangeDraws, RoadMaps
+from coursekit.deeptraffic.kernels import (
+    EGO_AGAIN,
+    EMPTY,
+    FEW_ROADS,
+    OFF_MAP,
+    LaneChangeDraws,
+    RoadMaps,
+)
 
 __all__ = ["EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation", "check_actions"]
+
+
+# Up to this many lane-change requests are checked car by car in Python, more in numpy.
+FEW_REQUESTS = 48
 
 
 def _seed_states(seeds) -> np.ndarray:
@@ -107,8 +118,7 @@ class Simulation:
         self.map = RoadMaps(R, config)
         self._lane_change_draws = LaneChangeDraws(R, len(self.white_cars))
         # Scratch arrays, reused every frame (allocating them costs as much as filling them).
-        self._scratch = [np.empty((R, N_CARS)) for _ in range(2)]
-        self._snap = np.empty((R, N_CARS), dtype=bool)
+        self._scratch = np.empty((R, N_CARS))
         # Learning-input offsets: row offsets h = -A..B-1, lane offsets g = -L..L.
         L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
         self._in_rows = np.arange(-A, B, dtype=np.float64)
@@ -270,7 +280,7 @@ class Simulation:
         y = self.y
         if self.track_passed:
             behind_before = y[:, 1:] >= EGO_Y
-        step = np.subtract(self.speed, self.scroll, out=self._scratch[0])
+        step = np.subtract(self.speed, self.scroll, out=self._scratch)
         y -= step
         if self.track_passed:
             behind_now = y[:, 1:] >= EGO_Y
@@ -278,14 +288,26 @@ class Simulation:
                             - (behind_before & ~behind_now).sum(1))
 
     def _slide(self) -> None:
-        """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer."""
-        x = self.x
-        d, dist = self._scratch[0], self._scratch[1]
-        np.subtract(self.tx, x, out=d)
-        np.less(np.abs(d, out=dist), LATERAL_STEP, out=self._snap)
-        x += np.copysign(LATERAL_STEP, d, out=d)
-        np.copyto(x, self.tx, where=self._snap)
-        self._changing = not self._snap.all()
+        """Lateral move: x goes 20/30 px toward its target ``tx``, or snaps onto it when closer.
+
+        On many roads only the cars with x != tx are moved (a few hundred of 10,000 on 500
+        roads; the rule leaves the others where they are); on a few roads, where each numpy
+        call costs more than its arithmetic, every car is, in fewer calls."""
+        if self.n_roads < FEW_ROADS:
+            x, tx = self.x, self.tx
+        else:
+            if not (self.x.flags.c_contiguous and self.tx.flags.c_contiguous):  # (views)
+                self.x, self.tx = np.ascontiguousarray(self.x), np.ascontiguousarray(self.tx)
+            x_all = self.x.reshape(-1)  # a view
+            cars = np.flatnonzero(x_all != self.tx.reshape(-1))
+            x, tx = x_all.take(cars), self.tx.reshape(-1).take(cars)
+        d = tx - x
+        snap = np.abs(d) < LATERAL_STEP
+        x += np.copysign(LATERAL_STEP, d)
+        np.copyto(x, tx, where=snap)
+        if self.n_roads >= FEW_ROADS:
+            x_all[cars] = x
+        self._changing = not snap.all()
 
     def ego_decision_inputs(self):
         """Steps 6 and 8 on an ego decision frame: stamp the ego again, read its input.
@@ -342,25 +364,21 @@ class Simulation:
         y = self.y
         if np.isnan(y).any():
             raise FloatingPointError(NAN_POSITION_ERROR)
-        ahead, behind = y < -68.0, y > 768.0
-        gone = np.flatnonzero(ahead | behind)  # road-major, so in car order on each road
-        roads, cars = np.divmod(gone, N_CARS)
-        states = {}  # road -> its v state, as the draws advance it
-        lanes, white, gas = [], [], []
-        for road, car in zip(roads.tolist(), cars.tolist()):
-            state = rng.step(states.get(road) or int(self.v[road]))
-            lanes.append(math.floor(7 * rng.uniform(state)))
-            white.append(car >= self.n_red)
-            if white[-1]:
+        gone = np.flatnonzero((y < -68.0) | (y > 768.0))  # road-major: in car order on each road
+        # A few cars a frame: each is updated one element at a time (for so few, that costs
+        # less than the numpy calls of fancy and masked assignments).
+        x, tx, lane_of, a, v = self.x, self.tx, self.lane, self.a, self.v
+        for road, car in (divmod(k, N_CARS) for k in gone.tolist()):
+            state = rng.step(int(v[road]))
+            lane = math.floor(7 * rng.uniform(state))
+            lane_of[road, car] = lane
+            tx[road, car] = x[road, car] = 20.0 * lane + 4
+            if car >= self.n_red:  # a white car also draws a new gas
                 state = rng.step(state)
-                gas.append(1 + 0.7 * (0.5 * rng.uniform(state)))
-            states[road] = state
-        self.lane[roads, cars] = lanes
-        self.tx[roads, cars] = self.x[roads, cars] = 20.0 * np.array(lanes) + 4
-        self.a[roads[white], cars[white]] = gas
-        self.v[list(states)] = list(states.values())
-        # (A re-spawned car is entirely off the map, so its stamp this frame writes nothing.)
-        y[ahead], y[behind] = SPAWN_BOTTOM, SPAWN_TOP
+                a[road, car] = 1 + 0.7 * (0.5 * rng.uniform(state))
+            v[road] = state
+            # (A re-spawned car is entirely off the map, so its stamp this frame writes nothing.)
+            y[road, car] = SPAWN_BOTTOM if y[road, car] < -68.0 else SPAWN_TOP
 
     def _random_lane_changes(self) -> None:
         """Step 4's random lane changes of the white cars (draws: ``kernels.LaneChangeDraws``)."""
@@ -384,23 +402,29 @@ class Simulation:
             s = np.broadcast_to(s, roads.shape)
         flat = roads * N_CARS + cars
         x, y, a, lane = self.x.take(flat), self.y.take(flat), self.a.take(flat), self.lane.take(flat)
-        ok = np.abs(x - (20 * lane + 4)) < 0.5
-        col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
-        # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
-        # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
-        # padded map, rows -13..88).
-        f = np.ones((len(roads), 12))
-        f[:, 0] = -3 * a
-        np.cumsum(f, axis=1, out=f)
-        cells = np.floor(y[:, None] / 10 + f)
-        cells *= self.map.width
-        cells += col[:, None]
-        free = self.map.read_cells(roads[:, None], cells) >= 100
-        ok &= np.all(free | (f >= 4), axis=1)
+        if len(roads) <= FEW_REQUESTS:  # car by car in Python (see RoadMaps.column_free)
+            requests = zip(roads.tolist(), x.tolist(), y.tolist(), a.tolist(), s.tolist())
+            aligned = [abs(xi - (20 * li + 4)) < 0.5 for xi, li in zip(x.tolist(), lane.tolist())]
+            ok = np.array(aligned, dtype=bool)
+            ok[ok] = self.map.column_free([r for r, al in zip(requests, aligned) if al])
+        else:
+            ok = np.abs(x - (20 * lane + 4)) < 0.5
+            col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
+            # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
+            # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
+            # padded map, rows -13..88).
+            f = np.ones((len(roads), 12))
+            f[:, 0] = -3 * a
+            np.cumsum(f, axis=1, out=f)
+            cells = np.floor(y[:, None] / 10 + f)
+            cells *= self.map.width
+            cells += col[:, None]
+            free = self.map.read_cells(roads[:, None], cells) >= 100
+            ok &= np.all(free | (f >= 4), axis=1)
         roads, cars = roads[ok], cars[ok]
         self.lane[roads, cars] += s[ok].astype(np.int64)
         self.tx[roads, cars] = 20.0 * self.lane[roads, cars] + 4
-        if ok.any():
+        if roads.size:
             self._changing = True
 
     # ------------------------------------------------------------------------------------------
