@@ -19,7 +19,7 @@ dependencies:
   - gymnasium>=1.2
   - tqdm>=4.40
   - scikit-learn>=1.1.3
-  # coursekit[cluster]
+  # coursekit[cluster] (measured: tests/test_cluster.py passes with 2024.1.0, see pyproject.toml)
   - distributed>=2024.1.0
   # coursekit[course]
   - jupyterlab>=4.0
