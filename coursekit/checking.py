@@ -285,14 +285,18 @@ def time_limit(seconds: float, error: Callable[[], BaseException] = TimeLimitExc
         yield
         return
 
+    armed = [True]  # cleared first on the way out: an alarm still pending then raises nothing
+
     def on_alarm(signum, frame):
-        raise error()
+        if armed[0]:
+            raise error()
 
     previous = signal.signal(signal.SIGALRM, on_alarm)
     signal.setitimer(signal.ITIMER_REAL, seconds, 1.0)
     try:
         yield
     finally:
+        armed[0] = False
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
 
@@ -697,7 +701,7 @@ def _run_public_case(q: Question, case: Case, answer) -> Outcome:
         got = decode(encode(got))  # exactly what the grader will see
     except TimeLimitExceeded:
         return Outcome(False, f"{_TOO_SLOW} {q.time_limit:g} s: {q.name} did not return on this "
-                       f"input (a correct one takes well under a second); {q.slow_hint}. The "
+                       f"input; {q.slow_hint}. The "
                        "other checks were not run", case.description)
     except NotImplementedError:
         return Outcome(False, "not implemented yet: replace `raise NotImplementedError` in the "

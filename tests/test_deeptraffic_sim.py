@@ -308,3 +308,25 @@ def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas():
     pr, pc = sim.map.pad_rows, sim.map.pad_cols
     column = sim.map.codes[0, pr:pr + PATCHES, pc + 2]
     assert list(np.flatnonzero(column == 4)) == [30, 31, 32, 33]
+
+
+def test_lane_change_requests_car_by_car_and_in_numpy_agree(monkeypatch):
+    """``try_lane_change`` checks up to FEW_REQUESTS requests car by car in Python and more with
+    numpy: both ways give the same lanes, frame after frame (a random policy asks for many)."""
+    from coursekit.deeptraffic import sim as sim_module
+
+    def run(few_requests):
+        monkeypatch.setattr(sim_module, "FEW_REQUESTS", few_requests)
+        sim = fresh(40, seed=3, other_agents=4)
+        rng = np.random.default_rng(0)
+        lanes = []
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for _ in range(150):
+                sim.frame(lambda inputs: rng.integers(0, 5, len(inputs)))
+                sim.try_lane_change(np.arange(40), np.full(40, 7), rng.choice([-1, 1], 40))
+                lanes.append(sim.lane.copy())
+        return np.array(lanes), sim.x.copy()
+
+    (python_lanes, python_x), (numpy_lanes, numpy_x) = run(10**9), run(0)
+    assert (python_lanes == numpy_lanes).all() and (python_x == numpy_x).all()
+    assert (np.diff(python_lanes, axis=0) != 0).sum() > 100  # many changes were started

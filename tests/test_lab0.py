@@ -106,6 +106,39 @@ def test_checks_reject_wrong_answers():
         lab["q7"].cases()[0], neural.init_network((64, 10, 10))).message
 
 
+def _nielsen_loop(X, labels, epochs, batch_size, eta, seed, bug=None):
+    """q7's loop as a student writes it (the solution's), or with a typical ``bug``."""
+    rng = np.random.default_rng(seed)
+    params = [rng.standard_normal((15, 64)), rng.standard_normal(15),
+              rng.standard_normal((10, 15)), rng.standard_normal(10)]
+    Y = np.eye(10)[labels]
+    for _ in range(1 if bug == "one epoch" else epochs):
+        order = rng.permutation(len(X))
+        for start in range(0, len(X), batch_size):
+            batch = order[start:start + batch_size]
+            grads = neural.backprop(tuple(params), X[batch], Y[batch])
+            if bug == "summed gradient":
+                grads = [g * len(batch) for g in grads]
+            elif bug == "gradient ascent":
+                grads = [-g for g in grads]
+            params = [p - eta * g for p, g in zip(params, grads)]
+            if bug == "one minibatch per epoch":
+                break
+    return tuple(params)
+
+
+@pytest.mark.parametrize("bug", ["one epoch", "summed gradient", "gradient ascent",
+                                 "one minibatch per epoch"])
+def test_buggy_training_loops_miss_the_mark(bug):
+    """80 % (lowered from 90 so that unlucky honest runs pass) still fails the loops students
+    get wrong: measured 0.47-0.69 (one epoch), 0.03-0.13 (summed, ascent), 0.20-0.33 (one
+    minibatch an epoch) over seeds 0-3."""
+    X_train, labels_train, _, _ = digits()
+    case = lab["q7"].cases()[0]
+    assert not lab["q7"].judge_answer(case, _nielsen_loop(X_train, labels_train, 30, 10, 3.0, 0,
+                                                          bug)).passed
+
+
 def test_an_honest_run_that_never_learns_one_digit_keeps_its_marks():
     """Nielsen's loop written as the solution writes it, on the hidden draw of seed 54: the
     start saturates and one digit class is never learned (86 %); correct code, full marks."""
@@ -114,18 +147,10 @@ def test_an_honest_run_that_never_learns_one_digit_keeps_its_marks():
     keep = np.sort(rng.choice(len(X_train), int(rng.integers(900, len(X_train) + 1)),
                               replace=False))
     seed = int(rng.integers(1000))
-    init = np.random.default_rng(seed)
-    params = [init.standard_normal((15, 64)), init.standard_normal(15),
-              init.standard_normal((10, 15)), init.standard_normal(10)]
-    X, Y = X_train[keep], np.eye(10)[labels_train[keep]]
-    for _ in range(30):
-        order = init.permutation(len(X))
-        for start in range(0, len(X), 10):
-            batch = order[start:start + 10]
-            grads = neural.backprop(tuple(params), X[batch], Y[batch])
-            params = [p - 3.0 * g for p, g in zip(params, grads)]
-    assert neural.accuracy(tuple(params), X_test, labels_test) < 0.9  # the unlucky start
-    case = Case(X, labels_train[keep], 30, 10, 3.0, seed, description="a stuck honest run")
+    params = _nielsen_loop(X_train[keep], labels_train[keep], 30, 10, 3.0, seed)
+    assert neural.accuracy(params, X_test, labels_test) < 0.9  # the unlucky start
+    case = Case(X_train[keep], labels_train[keep], 30, 10, 3.0, seed,
+                description="a stuck honest run")
     assert lab["q7"].judge_answer(case, tuple(params)).passed
 
 

@@ -126,7 +126,7 @@ def _value_iteration_judge(case, expected, got):
 @lab.question("q2", name="value_iteration", points=3, forbid=PLANNING,
               judge=_value_iteration_judge, harness=run_value_iteration, uses=["q1"],
               time_limit=VI_TIME_LIMIT, slow_hint=(
-                  "it probably never stops. With gamma < 1 every sweep shrinks the largest "
+                  "a correct one takes well under a second: it probably never stops. With gamma < 1 every sweep shrinks the largest "
                   "change by a factor gamma, so a correct one stops after a few hundred "
                   "sweeps. Values that keep growing become inf and then NaN, and "
                   "np.abs(nan) < tol is never true: check each sweep (the max over actions) "
@@ -223,7 +223,7 @@ def _policy_is_optimal(case, expected_policy, got):
 
 @lab.question("q5", name="policy_iteration", points=2, forbid=PLANNING, judge=_policy_is_optimal,
               uses=["q1", "q3", "q4"], time_limit=VI_TIME_LIMIT, slow_hint=(
-                  "it probably never stops. Policy iteration ends when no action changes: "
+                  "a correct one takes well under a second: it probably never stops. Policy iteration ends when no action changes: "
                   "change an action only where the greedy one is better by more than 1e-12, "
                   "or two equally good actions can swap back and forth forever"),
               title="Policy iteration")
