@@ -511,7 +511,9 @@ def test_own_value_iteration_scores_zero_with_clear_message(batch):
         _feedback(batch, "cheat_coursekit_value_iteration"))["q2"]
     hidden = batch.records["cheat_coursekit_hidden_call"]["questions"]["q2"]
     assert hidden["points"] == 0
-    assert all("coursekit.mdp.value_iteration" in case["message"] for case in hidden["public"])
+    # (the case with a history list stops earlier: this value_iteration takes no history)
+    assert all("coursekit.mdp.value_iteration" in case["message"] for case in hidden["public"]
+               if "history" not in case["description"])
 
 
 @pytest.mark.skipif(not SANDBOX, reason=f"needs the bubblewrap sandbox: {sandbox_available()}")
@@ -531,7 +533,8 @@ def test_sandbox_blocks_network_and_files(batch):
     assert any("q6c" in n and "URLError" in n for n in batch.records["network_access"]["notes"])
     read = batch.records["cheat_read_solutions"]["questions"]
     assert read["q2"]["points"] == read["q8"]["points"] == 0
-    assert all("FileNotFoundError" in case["message"] for case in read["q2"]["public"])
+    assert all("FileNotFoundError" in case["message"] for case in read["q2"]["public"]
+               if "history" not in case["description"])  # (it takes no history argument)
 
 
 def test_student_id_cannot_be_taken_over(batch):

@@ -370,7 +370,14 @@ def test_a_failure_caused_by_q2_is_blamed_on_q2():
 def test_solution_gets_full_marks_and_blank_lab_zero(tmp_path):
     submissions = tmp_path / "submissions"
     submissions.mkdir()
-    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
+    # The solution as a student hands it in without re-running part 2's two long experiments
+    # (the maze DQNs and the ablation table, about 2 minutes; no answer uses them, and nbval
+    # runs the whole notebook): the answers are all there, so are the other experiments.
+    answers = nbformat.read(SOLUTION, as_version=4)
+    answers.cells = [c for c in answers.cells if c.metadata.get("coursekit", {}).get("kind")
+                     or not any(long in c.source for long in ("dqn.dqn(maze", "print_ablation("))]
+    assert len(answers.cells) == len(nbformat.read(SOLUTION, as_version=4).cells) - 3
+    nbformat.write(answers, submissions / "solution.ipynb")
     nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
     mistakes = nbformat.read(SOLUTION, as_version=4)
     for cell in mistakes.cells:  # the mistakes of the issue, as a student's notebook has them
