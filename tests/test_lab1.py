@@ -147,14 +147,12 @@ def test_a_diverging_value_iteration_stops_with_a_message():
 
 # -- q2's history and answers that never return (issue 13) ---------------------------------------
 def _appends_only_after_sweeps(world, gamma, tol=1e-10, history=None):
-    V = np.zeros(world.n_states)
-    while True:
-        V_new = q_from_values(world, V, gamma).max(axis=1)
-        if history is not None:
-            history.append(V_new)
-        if np.abs(V_new - V).max() < tol:
-            return V_new
-        V = V_new
+    inner = [] if history is not None else None
+    V = value_iteration(world, gamma, tol, inner)
+    if history is not None:
+        for values in inner[1:]:  # V_0 left out
+            history.append(values)
+    return V
 
 
 def _updates_in_place(world, gamma, tol=1e-10, history=None):
