@@ -31,8 +31,14 @@ def save_data(data: dict, path) -> Path:
     """Write ``data`` (plain data and tensors) to ``path`` with ``torch.save``, atomically."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(data, tmp)
-    os.replace(tmp, path)
+    try:
+        torch.save(data, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        # A failed save (a full disk, an object torch cannot write, Ctrl-C) leaves the file
+        # that was there untouched, and no half-written temporary file beside it.
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

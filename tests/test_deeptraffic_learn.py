@@ -4,6 +4,7 @@ import pickle
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,6 +245,21 @@ def test_save_and_load_round_trip(tmp_path):
     inputs = np.random.default_rng(0).random((50, agent.config.num_states))
     assert np.array_equal(loaded(inputs), agent(inputs))
     assert loaded.config == agent.config and loaded.record == {"mph": [50.0, 60.5]}
+
+
+def test_a_failed_save_keeps_the_old_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    path = _agent(seed=1).save(tmp_path / "net.pt")
+    before = path.read_bytes()
+
+    def disk_full(data, f):  # half a file written, then the disk is full
+        Path(f).write_bytes(b"PK\x03\x04")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", disk_full)
+    with pytest.raises(OSError, match="No space left"):
+        _agent().save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["net.pt"]
 
 
 def test_loading_refuses_a_file_trained_for_another_config(tmp_path):
