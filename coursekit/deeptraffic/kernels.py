@@ -299,25 +299,24 @@ class RoadMaps:
         codes = self._codes_flat.take(flat.astype(np.intp))
         return self._values_flat.take(codes + self._value_base[roads])
 
-    def column_free(self, requests) -> list[bool]:
-        """The cell check of a lane change (``Simulation.try_lane_change``), for a few cars:
+    def column_free(self, road: int, x: float, y: float, a: float, s: float) -> bool:
+        """The cell check of a lane change (``Simulation.try_lane_change``), for one car:
         whether every cell of column ``(x + 7.5)/20 + s`` at rows ``y/10 + f``, for f = -3a,
-        -3a + 1, ... while f < 4, is free. ``requests``: one tuple (road, x, y, a, s) per car.
+        -3a + 1, ... while f < 4, is free.
 
-        One car at a time in Python floats (the same doubles as numpy's), stopping at the first
-        blocked cell: for the 20 or so random requests of a 500-road frame this costs less than
-        a dozen numpy calls on (requests, 12) arrays. A cell is free when it holds ``EMPTY``:
-        every other code's value is NaN or a speed ``c*a`` (at most 2 * 2.02), never >= 100.
+        In Python floats (the same doubles as numpy's), stopping at the first blocked cell:
+        for the 20 or so random requests of a 500-road frame this costs less than a dozen
+        numpy calls on (requests, 12) arrays. A cell is free when it holds ``EMPTY``: every
+        other code's value is NaN or a speed ``c*a`` (at most 2 * 2.02), never >= 100.
         """
-        codes, W, base = memoryview(self._codes_flat), self.width, self._base_list
-        out = []
-        for road, xi, yi, ai, si in requests:
-            col = base[road] + math.floor((xi + 7.5) / 20 + si)
-            f = -3 * ai
-            while f < 4 and codes[col + W * math.floor(yi / 10 + f)] == EMPTY:
-                f += 1
-            out.append(f >= 4)
-        return out
+        codes, W = memoryview(self._codes_flat), self.width
+        col = self._base_list[road] + math.floor((x + 7.5) / 20 + s)
+        z, f = y / 10, -3 * a  # (y/10 is the same double at every step)
+        while f < 4:
+            if codes[col + W * math.floor(z + f)] != EMPTY:
+                return False
+            f += 1
+        return True
 
     def road_values(self) -> np.ndarray:
         """Every road's map of values, shape (n_roads, 70 patches, 7 lanes): 100 empty, else

@@ -251,9 +251,11 @@ class Simulation:
             self._slide()
         y = self.y
         # y + 68 < 0 or y - 68 > 700 (the same as these comparisons in float64); written so
-        # that a NaN also lands in _respawn, which explains it.
-        if not (y.min() >= -68.0 and y.max() <= 768.0):
-            self._respawn()
+        # that a NaN (which min and max return when there is one) also lands in _respawn,
+        # which explains it.
+        lowest, highest = y.min(), y.max()
+        if not (lowest >= -68.0 and highest <= 768.0):
+            self._respawn(lowest, highest)
         # 1.-2. Clear the map and stamp every car; keep where the safety system reads.
         safety_cells = self.map.stamp(self.x, y, self.speed)
         self._map_ready = True
@@ -352,19 +354,26 @@ class Simulation:
     # ------------------------------------------------------------------------------------------
     # Re-spawning and lane changes
     # ------------------------------------------------------------------------------------------
-    def _respawn(self) -> None:
+    def _respawn(self, lowest: float, highest: float) -> None:
         """Cars that left the map come back at the other end, in a new lane.
 
         A car with y + 68 < 0 (far ahead) re-spawns at y = 734, one with y - 68 > 700 (far
         behind) at y = -34. In car order each draws a lane ``floor(7*U)`` and, if white, a gas
         ``1 + 0.7*(0.5*U)`` from ``v``, as the constructor does. Only a few cars a frame leave
         the map, so the draws are a plain loop over them with Python integers (the same
-        numbers as the int64 arithmetic: see ``rng``).
+        numbers as the int64 arithmetic: see ``rng``). ``lowest`` and ``highest`` are the
+        least and the largest y (NaN if a y is NaN).
         """
         y = self.y
-        if np.isnan(y).any():
+        if math.isnan(lowest) or math.isnan(highest):
             raise FloatingPointError(NAN_POSITION_ERROR)
-        gone = np.flatnonzero((y < -68.0) | (y > 768.0))  # road-major: in car order on each road
+        # Road-major: in car order on each road (one comparison when one end was crossed).
+        if highest <= 768.0:
+            gone = np.flatnonzero(y < -68.0)
+        elif lowest >= -68.0:
+            gone = np.flatnonzero(y > 768.0)
+        else:
+            gone = np.flatnonzero((y < -68.0) | (y > 768.0))
         # A few cars a frame: each is updated one element at a time (for so few, that costs
         # less than the numpy calls of fancy and masked assignments).
         x, tx, lane_of, a, v = self.x, self.tx, self.lane, self.a, self.v
@@ -403,24 +412,32 @@ class Simulation:
         flat = roads * N_CARS + cars
         x, y, a, lane = self.x.take(flat), self.y.take(flat), self.a.take(flat), self.lane.take(flat)
         if len(roads) <= FEW_REQUESTS:  # car by car in Python (see RoadMaps.column_free)
-            requests = zip(roads.tolist(), x.tolist(), y.tolist(), a.tolist(), s.tolist())
-            aligned = [abs(xi - (20 * li + 4)) < 0.5 for xi, li in zip(x.tolist(), lane.tolist())]
-            ok = np.array(aligned, dtype=bool)
-            ok[ok] = self.map.column_free([r for r, al in zip(requests, aligned) if al])
-        else:
-            ok = np.abs(x - (20 * lane + 4)) < 0.5
-            col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
-            # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
-            # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
-            # padded map, rows -13..88).
-            f = np.ones((len(roads), 12))
-            f[:, 0] = -3 * a
-            np.cumsum(f, axis=1, out=f)
-            cells = np.floor(y[:, None] / 10 + f)
-            cells *= self.map.width
-            cells += col[:, None]
-            free = self.map.read_cells(roads[:, None], cells) >= 100
-            ok &= np.all(free | (f >= 4), axis=1)
+            free = self.map.column_free
+            # All requests are checked before any starts (a start changes no map cell); the
+            # new lanes are the old plus s, assigned in order, as the numpy path's are.
+            started = [(r, c, li + int(si)) for r, c, xi, yi, ai, si, li in
+                       zip(roads.tolist(), cars.tolist(), x.tolist(), y.tolist(), a.tolist(),
+                           s.tolist(), lane.tolist())
+                       if abs(xi - (20 * li + 4)) < 0.5 and free(r, xi, yi, ai, si)]
+            for r, c, new_lane in started:
+                self.lane[r, c] = new_lane
+                self.tx[r, c] = 20.0 * new_lane + 4
+            if started:
+                self._changing = True
+            return
+        ok = np.abs(x - (20 * lane + 4)) < 0.5
+        col = np.floor((x + 7.5) / 20 + s) + self.map.base[roads]
+        # f = -3a, then +1 at a time: cumsum adds one at a time, exactly like the original's
+        # loop (a <= 2.02, so 12 values cover every f < 4; the rows of all 12 are inside the
+        # padded map, rows -13..88).
+        f = np.ones((len(roads), 12))
+        f[:, 0] = -3 * a
+        np.cumsum(f, axis=1, out=f)
+        cells = np.floor(y[:, None] / 10 + f)
+        cells *= self.map.width
+        cells += col[:, None]
+        free = self.map.read_cells(roads[:, None], cells) >= 100
+        ok &= np.all(free | (f >= 4), axis=1)
         roads, cars = roads[ok], cars[ok]
         self.lane[roads, cars] += s[ok].astype(np.int64)
         self.tx[roads, cars] = 20.0 * self.lane[roads, cars] + 4
