@@ -122,9 +122,10 @@ class RoadMaps:
         self._row_start = np.empty((R, N_CARS))
         self._samples = np.empty((4, R, N_CARS))
         self._floors = np.empty((4, R, N_CARS))
-        self._top_pairs = np.empty((R, N_CARS, 2), dtype=np.intp)  # (road, car, column)
-        self._top_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None],
-                                          (R, N_CARS, 2)).copy()
+        self._top_row = np.empty((R, N_CARS))
+        self._first_cell = np.empty((R, N_CARS))
+        self._top_cell = np.empty((R, N_CARS), dtype=np.intp)
+        self._car_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8), (R, N_CARS)).copy()
         self._stamp_rows_t = W * np.arange(4.0)  # the 4 rows from the top (few roads)
         self._stamp_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None, None],
                                             (R, N_CARS, 2, 4)).copy()
@@ -136,12 +137,20 @@ class RoadMaps:
     # ------------------------------------------------------------------------------------------
     # Step 1-2: clear the map, stamp every car
     # ------------------------------------------------------------------------------------------
-    def stamp(self, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    def stamp(self, x: np.ndarray, y: np.ndarray, speed: np.ndarray,
+              lane: np.ndarray | None = None, tx: np.ndarray | None = None) -> np.ndarray:
         """Steps 1-2: the map of every road with each car stamped with its ``speed``.
 
+        ``lane`` and ``tx`` (optional, ``tx = 20*lane + 4``, the x a car steers to) save work
+        on many roads: a car with x == tx is in its lane's column (see ``_stamp_tops``).
         Returns where the safety system reads (the argument of ``safety_factors``).
         """
         self.values[:, 1:N_CARS + 1] = speed
+        if self.n_roads >= FEW_ROADS and not self.general_stamps:
+            cells = self._stamp_tops(x, y, lane, tx)
+            if cells is not None:
+                self._undo_off_road_stamps()
+                return cells
         # One array, one numpy call per step (on a few roads the number of calls is what a
         # frame costs): the top row y/10 and the columns, by the original's formulas, of the
         # stamps, (x + 0)/20 and (x + 10)/20, and of the safety system, (x + 7.5)/20.
@@ -152,16 +161,18 @@ class RoadMaps:
         np.floor(samples, out=floors)
         frac = np.subtract(samples[0], floors[0], out=samples[0])  # see ROW_MARGIN
         rows_exact = frac.min() >= ROW_MARGIN and frac.max() <= 1 - ROW_MARGIN
-        if not rows_exact or self.general_stamps:
+        if not rows_exact or self.general_stamps or self.n_roads >= FEW_ROADS:
             cells = self._stamp_samples(x, y)
-        elif self.n_roads < FEW_ROADS:
-            cells = self._stamp_rows(floors)
         else:
-            cells = self._stamp_tops(floors)
-        pr = self.pad_rows  # undo stamps of cars above or below the road (rows -7..-1, 70..79)
+            cells = self._stamp_rows(floors)
+        self._undo_off_road_stamps()
+        return cells
+
+    def _undo_off_road_stamps(self) -> None:
+        """Undo the stamps of cars above or below the road (rows -7..-1, 70..79)."""
+        pr = self.pad_rows
         self.codes[:, pr - 8:pr] = OFF_MAP
         self.codes[:, pr + PATCHES:pr + PATCHES + 11] = OFF_MAP
-        return cells
 
     def _top_cells(self, floors) -> np.ndarray:
         """The flat indices of every car's top cell in its three columns (in ``floors``)."""
@@ -188,21 +199,51 @@ class RoadMaps:
         self._codes_flat[stamps.astype(np.intp)] = self._stamp_codes
         return self._safety_top(cells)
 
-    def _stamp_tops(self, floors) -> np.ndarray:
+    def _stamp_tops(self, x, y, lane, tx) -> np.ndarray | None:
         """Every car covers its 4 rows from the top: write each car's code into its top cells,
         then a cell holds the largest code among the top cells at its own row and the 3 rows
-        above, that is, the last car covering it (many roads: less arithmetic)."""
+        above, that is, the last car covering it (many roads: less arithmetic). Returns None
+        (nothing done) when some car's rows are not exact (``ROW_MARGIN``).
+
+        The columns: a car at x == tx = 20*lane + 4 (in its lane, not changing: all but a few
+        hundred of 10,000 cars on 500 roads) has both stamp columns, floor(x/20) and
+        floor((x + 10)/20), and its safety column floor((x + 7.5)/20) equal to ``lane`` (x/20
+        is lane + 0.2, far from a whole number), so only the other cars' are computed by the
+        formulas, and only they can have a second stamp column.
+        """
         W = self.width
-        cells = self._top_cells(floors)
-        pairs = self._top_pairs  # laid out (road, car, column): car order within each road
-        pairs[:, :, 0] = cells[0]  # (whole numbers: the float -> int conversion is exact)
-        pairs[:, :, 1] = cells[1]
+        rows = np.divide(y, 10.0, out=self._row_start)  # y/10, the original's top row
+        top = np.floor(rows, out=self._top_row)
+        frac = np.subtract(rows, top, out=rows)  # see ROW_MARGIN
+        if not (frac.min() >= ROW_MARGIN and frac.max() <= 1 - ROW_MARGIN):
+            return None
+        row_start = np.multiply(top, W, out=self._row_start)
+        row_start += self._base_col
+        safety, first = self._safety_cell, self._first_cell
+        if lane is None:  # every car by the formulas
+            others = np.arange(x.size)
+        else:
+            others = np.flatnonzero(x != tx)
+            np.add(row_start, lane, out=first)
+            np.subtract(first, 4 * W, out=safety, casting="unsafe")  # whole numbers: exact
+        top_cells = self._top_cell
+        if others.size:  # the columns x/20, (x + 10)/20, (x + 7.5)/20, flat, by the formulas
+            columns = np.floor((x.take(others) + _COL_DX_T[:, 0]) / 20)
+            columns += row_start.reshape(-1)[others]
+            first.reshape(-1)[others] = columns[0]
+            safety.reshape(-1)[others] = columns[2] - 4 * W
+        top_cells[...] = first
         tops, pair_maxima = self._tops, self.codes
         np.copyto(tops, self._top_template)
         tops, pair_maxima = tops.reshape(-1), pair_maxima.reshape(-1)
-        # When two cars have the same top cell, numpy assigns in index order: the later car's
-        # code stays, as its stamp would in the original.
-        tops[pairs] = self._top_codes
+        # When two cars have the same top cell, numpy assigns in index order (road by road, car
+        # by car): the later car's code stays, as its stamp would in the original.
+        tops[top_cells] = self._car_codes
+        if others.size:
+            # The second columns' top cells: the largest code there wins. (Where two of them
+            # coincide, the later one, written last, is the larger, and includes the other.)
+            second = columns[1].astype(np.intp)
+            tops[second] = np.maximum(tops[second], (others % N_CARS).astype(np.int8))
         # Maximum over each cell and the 3 above it (a row is W flat cells): first over pairs
         # of rows (into the old map's array), then over pairs of those (back into ``tops``,
         # which becomes the map). The first 3 rows of the array are padding and stay OFF_MAP.
@@ -210,7 +251,7 @@ class RoadMaps:
         np.maximum(pair_maxima[3 * W:], pair_maxima[W:-2 * W], out=tops[3 * W:])
         self.codes, self._tops = self._tops, self.codes
         self._codes_flat = tops
-        return self._safety_top(cells)
+        return safety
 
     def _stamp_samples(self, x, y) -> np.ndarray:
         """The stamps and the safety cells sample by sample, by the original's formulas.

@@ -257,7 +257,7 @@ class Simulation:
         if not (lowest >= -68.0 and highest <= 768.0):
             self._respawn(lowest, highest)
         # 1.-2. Clear the map and stamp every car; keep where the safety system reads.
-        safety_cells = self.map.stamp(self.x, y, self.speed)
+        safety_cells = self.map.stamp(self.x, y, self.speed, self.lane, self.tx)
         self._map_ready = True
         # 3. Scroll.
         self.scroll = 1.5 - (y[:, :1] - EGO_Y)
