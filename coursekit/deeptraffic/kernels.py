@@ -131,6 +131,8 @@ class RoadMaps:
                                             (R, N_CARS, 2, 4)).copy()
         self._safety_cell = np.empty((R, N_CARS), dtype=np.intp)
         self._safety_index = np.empty((4, R, N_CARS), dtype=np.intp)  # (d, road, car)
+        # safety_factors's least byte of each pair of rows (many roads)
+        self._row_pairs = np.empty(R * H * W if R >= FEW_ROADS else 0, dtype=np.uint8)
         self._safety_rows_t = np.array(SAFETY_DY)[:, None, None]
         self._rows_below_t = (W * np.arange(3, -1, -1, dtype=np.intp))[:, None, None]
 
@@ -290,30 +292,43 @@ class RoadMaps:
         cars with at least one car code among them; on a few roads, where each numpy call
         costs more than its arithmetic, for every car at once.
         """
-        if cells.ndim == 2:  # the cells 4 rows above the tops: d = 1..4 are 4 - d rows below
-            cells = np.add(cells, self._rows_below_t, out=self._safety_index)
-        codes = self._codes_flat.take(cells)  # (d, road, car)
-        if self.n_roads < FEW_ROADS:
-            v = self._values_flat.take(codes + self._car_value_base.reshape(c.shape))
-            bound = v / a
-            np.minimum(bound, _SAFETY_CAP_T[:, :, None], out=bound)
-            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
-            np.minimum.reduce(bound, axis=0, out=c)
-            return
-        # As unsigned bytes EMPTY (-1) is 255, so "a car is there" is "code < 20".
-        nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
-        busy = np.flatnonzero(nearest < N_CARS)
-        c = c.reshape(-1)  # a view, in (road, car) order
-        c.fill(2.0)
-        if busy.size:
+        W = self.width
+        if cells.ndim == 2 and self.n_roads >= FEW_ROADS:
+            # Which cars have a car code (as unsigned bytes EMPTY, -1, is 255, so that is
+            # "code < 20") in one of their 4 cells: the least byte of each pair of rows, one
+            # whole-map step, read at 2 cells per car instead of 4.
+            pairs = self._row_pairs
+            u8 = self._codes_flat.view(np.uint8)
+            np.minimum(u8[:-W], u8[W:], out=pairs[:-W])
+            nearest = pairs.take(cells)
+            np.minimum(nearest, pairs[2 * W:].take(cells), out=nearest)
+            busy = np.flatnonzero(nearest < N_CARS)
+            # d = 1..4 are 4 - d rows below the farthest cell
+            codes = self._codes_flat.take(cells.reshape(-1)[busy] + self._rows_below_t[:, 0])
+        else:
+            if cells.ndim == 2:  # the cells 4 rows above the tops: d = 1..4 are 4 - d rows below
+                cells = np.add(cells, self._rows_below_t, out=self._safety_index)
+            codes = self._codes_flat.take(cells)  # (d, road, car)
+            if self.n_roads < FEW_ROADS:
+                v = self._values_flat.take(codes + self._car_value_base.reshape(c.shape))
+                bound = v / a
+                np.minimum(bound, _SAFETY_CAP_T[:, :, None], out=bound)
+                bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
+                np.minimum.reduce(bound, axis=0, out=c)
+                return
+            nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
+            busy = np.flatnonzero(nearest < N_CARS)
             # (take keeps the (d, car) layout C-ordered, so the minimum over d below is fast;
             # fancy indexing codes[:, busy] would return it transposed in memory.)
             codes = codes.reshape(4, -1).take(busy, axis=1)
-            v = self._values_flat.take(codes + self._car_value_base[busy])
+        c = c.reshape(-1)  # a view, in (road, car) order
+        c.fill(2.0)
+        if busy.size:
+            v = self._values_flat.take(np.add(codes, self._car_value_base[busy], dtype=np.intp))
             bound = v / a.reshape(-1)[busy]
             np.minimum(bound, _SAFETY_CAP_T, out=bound)
-            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
-            c[busy] = bound.min(axis=0)
+            np.copyto(bound, 2.0, where=~(v < 100))  # empty (100), off the road (NaN): no limit
+            c[busy] = np.minimum.reduce(bound, axis=0)
 
     # ------------------------------------------------------------------------------------------
     # Step 6 and the readers
