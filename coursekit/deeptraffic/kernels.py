@@ -421,25 +421,28 @@ class LaneChangeDraws:
         first = maybe[rng.to_uniform(states.reshape(-1)[maybe]) > threshold]
         if not first.size:
             return v_next, none, none, none
-        # The first triggered car of each road (``first`` is in road-major order).
-        roads, j = np.divmod(first, nw)
-        keep = np.ones(len(roads), dtype=bool)
-        keep[1:] = roads[1:] != roads[:-1]
+        # The first triggered car of each road (``first`` is in road-major order; for the 20 or
+        # so of a 500-road frame, skipping a road's later ones in Python costs less than numpy).
         out_roads, out_cars, out_dirs = [], [], []
-        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
-        for road, j0 in zip(roads[keep].tolist(), j[keep].tolist()):
-            state = int(states[road, j0])
+        multiplier, modulus, uniform = rng.MULTIPLIER, rng.MODULUS, rng.uniform
+        flat_states, last_road = states.reshape(-1), -1
+        for k in first.tolist():
+            road, j0 = divmod(k, nw)
+            if road == last_road:
+                continue
+            last_road = road
+            state = int(flat_states[k])
             c_road = c_white[road]  # (read only for the rare draws above LANE_CHANGE_STATE)
             car = j0
             while True:  # car ``car`` has triggered with the draw ``state``
                 state = state * multiplier % modulus
                 out_roads.append(road)
                 out_cars.append(car)
-                out_dirs.append(-1 if rng.uniform(state) > 0.5 else 1)
+                out_dirs.append(-1 if uniform(state) > 0.5 else 1)
                 car += 1
                 while car < nw:
                     state = state * multiplier % modulus
-                    if state > LANE_CHANGE_STATE and rng.uniform(state) > 0.99 + 0.004 * c_road[car]:
+                    if state > LANE_CHANGE_STATE and uniform(state) > 0.99 + 0.004 * c_road[car]:
                         break
                     car += 1
                 else:
