@@ -111,6 +111,7 @@ class RoadMaps:
         self.base = (roads * H * W + pr * W + pc).astype(np.float64)
         self._base_list = self.base.astype(np.int64).tolist()  # (Python ints, for column_free)
         self._base_col = self.base[:, None]
+        self._base_int_col = self.base.astype(np.intp)[:, None]
         # EMPTY 100, the cars' speeds at stamp time, EGO_AGAIN the ego's second stamp, OFF_MAP NaN.
         self.values = np.zeros((R, _SLOTS))
         self.values[:, EMPTY + 1] = 100.0
@@ -123,7 +124,6 @@ class RoadMaps:
         self._samples = np.empty((4, R, N_CARS))
         self._floors = np.empty((4, R, N_CARS))
         self._top_row = np.empty((R, N_CARS))
-        self._first_cell = np.empty((R, N_CARS))
         self._top_cell = np.empty((R, N_CARS), dtype=np.intp)
         self._car_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8), (R, N_CARS)).copy()
         self._stamp_rows_t = W * np.arange(4.0)  # the 4 rows from the top (few roads)
@@ -219,22 +219,24 @@ class RoadMaps:
         frac = np.subtract(rows, top, out=rows)  # see ROW_MARGIN
         if not (frac.min() >= ROW_MARGIN and frac.max() <= 1 - ROW_MARGIN):
             return None
-        row_start = np.multiply(top, W, out=self._row_start)
-        row_start += self._base_col
-        safety, first = self._safety_cell, self._first_cell
+        # Flat cell indices in integers (the rows are whole numbers: the conversion is exact).
+        top_cells, safety = self._top_cell, self._safety_cell
+        np.copyto(top_cells, top, casting="unsafe")
+        top_cells *= W
+        top_cells += self._base_int_col  # the start of each car's top row
         if lane is None:  # every car by the formulas
             others = np.arange(x.size)
         else:
             others = np.flatnonzero(x != tx)
-            np.add(row_start, lane, out=first)
-            np.subtract(first, 4 * W, out=safety, casting="unsafe")  # whole numbers: exact
-        top_cells = self._top_cell
         if others.size:  # the columns x/20, (x + 10)/20, (x + 7.5)/20, flat, by the formulas
-            columns = np.floor((x.take(others) + _COL_DX_T[:, 0]) / 20)
-            columns += row_start.reshape(-1)[others]
-            first.reshape(-1)[others] = columns[0]
+            columns = np.floor((x.take(others) + _COL_DX_T[:, 0]) / 20).astype(np.intp)
+            columns += top_cells.reshape(-1)[others]
+        if lane is not None:
+            top_cells += lane
+            np.subtract(top_cells, 4 * W, out=safety)
+        if others.size:
+            top_cells.reshape(-1)[others] = columns[0]
             safety.reshape(-1)[others] = columns[2] - 4 * W
-        top_cells[...] = first
         tops, pair_maxima = self._tops, self.codes
         np.copyto(tops, self._top_template)
         tops, pair_maxima = tops.reshape(-1), pair_maxima.reshape(-1)
@@ -244,7 +246,7 @@ class RoadMaps:
         if others.size:
             # The second columns' top cells: the largest code there wins. (Where two of them
             # coincide, the later one, written last, is the larger, and includes the other.)
-            second = columns[1].astype(np.intp)
+            second = columns[1]
             tops[second] = np.maximum(tops[second], (others % N_CARS).astype(np.int8))
         # Maximum over each cell and the 3 above it (a row is W flat cells): first over pairs
         # of rows (into the old map's array), then over pairs of those (back into ``tops``,
