@@ -81,7 +81,8 @@ class RoadMaps:
     """The occupancy maps of ``n_roads`` roads, with a padding of ``OFF_MAP`` cells.
 
     ``codes`` (n_roads, H, W) int8 holds the map (road rows 0..69 start at array row
-    ``pad_rows``, lanes 0..6 at column ``pad_cols``); ``values`` (n_roads, 23) the value of
+    ``pad_rows``, lanes 0..6 at column ``pad_cols``, the columns right of lane 6 are the next
+    row's first ones); ``values`` (n_roads, 23) the value of
     each code. Cell (row, lane) of road i is flat index ``base[i] + row*width + lane`` of
     ``codes``; ``base`` is float64 so that index arithmetic on floored float coordinates needs
     one conversion at the end. The padding is wide enough that every read and stamp lands
@@ -94,7 +95,10 @@ class RoadMaps:
         L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
         self.pad_cols = pc = max(1, L)
         self.pad_rows = pr = max(20, A + 10, B + 12)
-        H, W = PATCHES + 2 * pr, LANES + 2 * pc
+        # A row is the pc padding columns left of the road, then its 7 lanes: the padding to
+        # the right of a row is the next row's left padding (a read pc lanes right of the road
+        # lands there), which makes the map pc/(7 + 2pc) smaller for every whole-map step.
+        H, W = PATCHES + 2 * pr, LANES + pc
         self.width = W
         self.general_stamps = False  # True: always stamp by the original's formulas (tests)
         road_cols = slice(pc, pc + LANES)
