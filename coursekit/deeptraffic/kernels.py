@@ -19,7 +19,9 @@ blocks, as the original's default 0 does), and the learning input maps NaN to 0.
 
 Where cars overlap, the later car's stamp wins (the original stamps in car order), so a cell
 holds the *largest* index of the cars covering it. The codes are ordered for that:
-``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN`` < ``OFF_MAP``.
+``OFF_MAP`` (-2) < ``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN``. (Where a maximum meets
+``OFF_MAP``, at the road's ends, the rows are reset to ``OFF_MAP`` afterwards; below the others
+it lets the safety system see the cars there first, see ``_stamp_tops``.)
 
 Three ways to stamp (rule: "stamp: write c*a into the covered cells", step 2)
 -----------------------------------------------------------------------------
@@ -63,9 +65,10 @@ from coursekit.deeptraffic.config import (
 __all__ = ["EGO_AGAIN", "EMPTY", "FEW_ROADS", "OFF_MAP", "LaneChangeDraws", "RoadMaps"]
 
 # Codes stored in the map (0..19 are car indices), ordered so that a later car's stamp is the
-# larger code (module docstring). ``RoadMaps.values`` keeps code k's value in slot k + 1.
-EMPTY, EGO_AGAIN, OFF_MAP = -1, 20, 21
-_SLOTS = OFF_MAP + 2  # value slots per road: EMPTY, the 20 cars, EGO_AGAIN, OFF_MAP
+# larger code (module docstring). ``RoadMaps.values`` keeps code k's value in slot k + _SLOT.
+OFF_MAP, EMPTY, EGO_AGAIN = -2, -1, 20
+_SLOT = -OFF_MAP  # value slots per road: OFF_MAP, EMPTY, the 20 cars, EGO_AGAIN
+_SLOTS = EGO_AGAIN + _SLOT + 1
 # Below this many roads each numpy call costs more than its arithmetic, so the stamps and the
 # safety system take the way with fewer calls; from it on the way with less arithmetic.
 FEW_ROADS = 16
@@ -101,6 +104,7 @@ class RoadMaps:
         H, W = PATCHES + 2 * pr, LANES + pc
         self.width = W
         self.general_stamps = False  # True: always stamp by the original's formulas (tests)
+        self._maybe_busy = None  # _stamp_tops's cars for the safety system
         road_cols = slice(pc, pc + LANES)
         self._template = np.full((H, W), OFF_MAP, dtype=np.int8)
         self._template[pr:pr + PATCHES, road_cols] = EMPTY
@@ -118,10 +122,10 @@ class RoadMaps:
         self._base_int_col = self.base.astype(np.intp)[:, None]
         # EMPTY 100, the cars' speeds at stamp time, EGO_AGAIN the ego's second stamp, OFF_MAP NaN.
         self.values = np.zeros((R, _SLOTS))
-        self.values[:, EMPTY + 1] = 100.0
-        self.values[:, OFF_MAP + 1] = np.nan
+        self.values[:, EMPTY + _SLOT] = 100.0
+        self.values[:, OFF_MAP + _SLOT] = np.nan
         self._values_flat = self.values.reshape(-1)
-        self._value_base = roads * _SLOTS + 1
+        self._value_base = roads * _SLOTS + _SLOT
         self._car_value_base = np.repeat(self._value_base, N_CARS)  # per flat (road, car)
         # Scratch arrays, reused every frame (allocating them costs as much as filling them).
         self._row_start = np.empty((R, N_CARS))
@@ -135,8 +139,6 @@ class RoadMaps:
                                             (R, N_CARS, 2, 4)).copy()
         self._safety_cell = np.empty((R, N_CARS), dtype=np.intp)
         self._safety_index = np.empty((4, R, N_CARS), dtype=np.intp)  # (d, road, car)
-        # safety_factors's least byte of each pair of rows (many roads)
-        self._row_pairs = np.empty(R * H * W if R >= FEW_ROADS else 0, dtype=np.uint8)
         self._safety_rows_t = np.array(SAFETY_DY)[:, None, None]
         self._rows_below_t = (W * np.arange(3, -1, -1, dtype=np.intp))[:, None, None]
 
@@ -151,7 +153,8 @@ class RoadMaps:
         on many roads: a car with x == tx is in its lane's column (see ``_stamp_tops``).
         Returns where the safety system reads (the argument of ``safety_factors``).
         """
-        self.values[:, 1:N_CARS + 1] = speed
+        self.values[:, _SLOT:N_CARS + _SLOT] = speed
+        self._maybe_busy = None  # (set by _stamp_tops)
         if self.n_roads >= FEW_ROADS and not self.general_stamps:
             cells = self._stamp_tops(x, y, lane, tx)
             if cells is not None:
@@ -259,6 +262,15 @@ class RoadMaps:
         np.maximum(pair_maxima[3 * W:], pair_maxima[W:-2 * W], out=tops[3 * W:])
         self.codes, self._tops = self._tops, self.codes
         self._codes_flat = tops
+        # Which cars may have a car in their 4 cells ahead, before stamp resets the rows off the
+        # road: there each cell is the maximum of the top cells at its row and the 3 above, so
+        # the cells 4 and 1 rows above a car's top hold the largest code of the 7 top cells
+        # above it, which covers all 4 cells. That is 2 reads a car instead of 4; a car code
+        # (>= 0; OFF_MAP and EMPTY are below) among them, possibly off the road, makes the
+        # car one whose 4 cells the safety system reads (a few more than need it).
+        nearest = tops.take(safety)
+        np.maximum(nearest, tops[3 * W:].take(safety), out=nearest)
+        self._maybe_busy = np.flatnonzero(nearest >= 0)
         return safety
 
     def _stamp_samples(self, x, y) -> np.ndarray:
@@ -298,17 +310,8 @@ class RoadMaps:
         cars with at least one car code among them; on a few roads, where each numpy call
         costs more than its arithmetic, for every car at once.
         """
-        W = self.width
-        if cells.ndim == 2 and self.n_roads >= FEW_ROADS:
-            # Which cars have a car code (as unsigned bytes EMPTY, -1, is 255, so that is
-            # "code < 20") in one of their 4 cells: the least byte of each pair of rows, one
-            # whole-map step, read at 2 cells per car instead of 4.
-            pairs = self._row_pairs
-            u8 = self._codes_flat.view(np.uint8)
-            np.minimum(u8[:-W], u8[W:], out=pairs[:-W])
-            nearest = pairs.take(cells)
-            np.minimum(nearest, pairs[2 * W:].take(cells), out=nearest)
-            busy = np.flatnonzero(nearest < N_CARS)
+        if cells.ndim == 2 and self._maybe_busy is not None:  # (many roads: _stamp_tops)
+            busy = self._maybe_busy
             # d = 1..4 are 4 - d rows below the farthest cell
             codes = self._codes_flat.take(cells.reshape(-1)[busy] + self._rows_below_t[:, 0])
         else:
@@ -322,6 +325,8 @@ class RoadMaps:
                 bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
                 np.minimum.reduce(bound, axis=0, out=c)
                 return
+            # As unsigned bytes EMPTY (-1) and OFF_MAP (-2) are 255 and 254: "a car is there"
+            # is "code < 20".
             nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
             busy = np.flatnonzero(nearest < N_CARS)
             # (take keeps the (d, car) layout C-ordered, so the minimum over d below is fast;
@@ -342,7 +347,7 @@ class RoadMaps:
     def stamp_ego_again(self, x0: np.ndarray, y0: np.ndarray, speed0: np.ndarray) -> None:
         """Step 6: the ego's cells (on the road) get its speed after the safety system."""
         W = self.width
-        self.values[:, EGO_AGAIN + 1] = speed0
+        self.values[:, EGO_AGAIN + _SLOT] = speed0
         rows = np.floor((y0[:, None] + _SAMPLE_DY) / 10) * W
         cols = np.floor((x0[:, None] + _SAMPLE_DX) / 20) + self.base[:, None]
         flat = (rows[:, :, None] + cols[:, None, :]).astype(np.intp)
@@ -384,7 +389,7 @@ class RoadMaps:
         """Every road's map of values, shape (n_roads, 70 patches, 7 lanes): 100 empty, else
         the speed the car covering the cell was stamped with."""
         pr, pc = self.pad_rows, self.pad_cols
-        codes = self.codes[:, pr:pr + PATCHES, pc:pc + LANES].astype(np.intp) + 1
+        codes = self.codes[:, pr:pr + PATCHES, pc:pc + LANES].astype(np.intp) + _SLOT
         return np.take_along_axis(self.values, codes.reshape(self.n_roads, -1),
                                   axis=1).reshape(codes.shape)
 
