@@ -231,14 +231,12 @@ class RoadMaps:
         np.copyto(top_cells, top, casting="unsafe")
         top_cells *= W
         top_cells += self._base_int_col  # the start of each car's top row
-        if lane is None:  # every car by the formulas
-            others = np.arange(x.size)
-        else:
-            others = np.flatnonzero(x != tx)
+        by_lane = lane is not None and tx is not None
+        others = np.flatnonzero(x != tx) if by_lane else np.arange(x.size)
         if others.size:  # the columns x/20, (x + 10)/20, (x + 7.5)/20, flat, by the formulas
             columns = np.floor((x.take(others) + _COL_DX_T[:, 0]) / 20).astype(np.intp)
             columns += top_cells.reshape(-1)[others]
-        if lane is not None:
+        if by_lane:
             top_cells += lane
             np.subtract(top_cells, 4 * W, out=safety)
         if others.size:
@@ -307,8 +305,9 @@ class RoadMaps:
 
         The minimum over d spreads a NaN from 0/0 as the original's Math.min does. On many
         roads most cars see 4 empty cells (c = 2), so the formula is evaluated only for the
-        cars with at least one car code among them; on a few roads, where each numpy call
-        costs more than its arithmetic, for every car at once.
+        cars with at least one car code among them (after ``_stamp_tops``, the cars it found
+        may have one: those and a few more, for which the formula gives 2 as well); on a few
+        roads, where each numpy call costs more than its arithmetic, for every car at once.
         """
         if cells.ndim == 2 and self._maybe_busy is not None:  # (many roads: _stamp_tops)
             busy = self._maybe_busy
