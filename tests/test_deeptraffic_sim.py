@@ -291,6 +291,25 @@ def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
             assert np.array_equal(fast.y, general.y) and np.array_equal(fast.c, general.c)
 
 
+def test_many_road_stamps_by_lane_equal_the_column_formulas():
+    # On many roads a car at x == tx is stamped in its lane's column without the column
+    # formulas (RoadMaps._stamp_tops); stamping every car by the formulas (no lane given) must
+    # give the same maps and safety factors, frame after frame, cars changing lanes included.
+    by_lane, by_formula = fresh(30, seed=3), fresh(30, seed=3)
+    stamp = by_formula.map.stamp
+    by_formula.map.stamp = lambda x, y, speed, lane=None, tx=None: stamp(x, y, speed)
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    changing = 0
+    with np.errstate(all="ignore"):
+        for _ in range(600):
+            by_lane.frame(lambda x: rng_a.integers(0, 5, len(x)))
+            by_formula.frame(lambda x: rng_b.integers(0, 5, len(x)))
+            assert np.array_equal(by_lane.map.codes, by_formula.map.codes)
+            assert np.array_equal(by_lane.c, by_formula.c) and np.array_equal(by_lane.y, by_formula.y)
+            changing += int(np.sum(by_lane.x != by_lane.tx))
+    assert changing > 100  # the shortcut's other branch (cars between lanes) was exercised
+
+
 def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas():
     # With y/10 a whole number the shifted samples may floor either way: _stamp falls back to
     # the sample-by-sample stamps (and the safety cells are read by the original's formulas).
