@@ -19,7 +19,9 @@ blocks, as the original's default 0 does), and the learning input maps NaN to 0.
 
 Where cars overlap, the later car's stamp wins (the original stamps in car order), so a cell
 holds the *largest* index of the cars covering it. The codes are ordered for that:
-``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN`` < ``OFF_MAP``.
+``OFF_MAP`` (-2) < ``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN``. (Where a maximum meets
+``OFF_MAP``, at the road's ends, the rows are reset to ``OFF_MAP`` afterwards; below the others
+it lets the safety system see the cars there first, see ``_stamp_tops``.)
 
 Three ways to stamp (rule: "stamp: write c*a into the covered cells", step 2)
 -----------------------------------------------------------------------------
@@ -63,9 +65,10 @@ from coursekit.deeptraffic.config import (
 __all__ = ["EGO_AGAIN", "EMPTY", "FEW_ROADS", "OFF_MAP", "LaneChangeDraws", "RoadMaps"]
 
 # Codes stored in the map (0..19 are car indices), ordered so that a later car's stamp is the
-# larger code (module docstring). ``RoadMaps.values`` keeps code k's value in slot k + 1.
-EMPTY, EGO_AGAIN, OFF_MAP = -1, 20, 21
-_SLOTS = OFF_MAP + 2  # value slots per road: EMPTY, the 20 cars, EGO_AGAIN, OFF_MAP
+# larger code (module docstring). ``RoadMaps.values`` keeps code k's value in slot k + _SLOT.
+OFF_MAP, EMPTY, EGO_AGAIN = -2, -1, 20
+_SLOT = -OFF_MAP  # value slots per road: OFF_MAP, EMPTY, the 20 cars, EGO_AGAIN
+_SLOTS = EGO_AGAIN + _SLOT + 1
 # Below this many roads each numpy call costs more than its arithmetic, so the stamps and the
 # safety system take the way with fewer calls; from it on the way with less arithmetic.
 FEW_ROADS = 16
@@ -81,7 +84,8 @@ class RoadMaps:
     """The occupancy maps of ``n_roads`` roads, with a padding of ``OFF_MAP`` cells.
 
     ``codes`` (n_roads, H, W) int8 holds the map (road rows 0..69 start at array row
-    ``pad_rows``, lanes 0..6 at column ``pad_cols``); ``values`` (n_roads, 23) the value of
+    ``pad_rows``, lanes 0..6 at column ``pad_cols``, the columns right of lane 6 are the next
+    row's first ones); ``values`` (n_roads, 23) the value of
     each code. Cell (row, lane) of road i is flat index ``base[i] + row*width + lane`` of
     ``codes``; ``base`` is float64 so that index arithmetic on floored float coordinates needs
     one conversion at the end. The padding is wide enough that every read and stamp lands
@@ -94,9 +98,13 @@ class RoadMaps:
         L, A, B = config.lanes_side, config.patches_ahead, config.patches_behind
         self.pad_cols = pc = max(1, L)
         self.pad_rows = pr = max(20, A + 10, B + 12)
-        H, W = PATCHES + 2 * pr, LANES + 2 * pc
+        # A row is the pc padding columns left of the road, then its 7 lanes: the padding to
+        # the right of a row is the next row's left padding (a read pc lanes right of the road
+        # lands there), which makes the map pc/(7 + 2pc) smaller for every whole-map step.
+        H, W = PATCHES + 2 * pr, LANES + pc
         self.width = W
         self.general_stamps = False  # True: always stamp by the original's formulas (tests)
+        self._maybe_busy = None  # _stamp_tops's cars for the safety system
         road_cols = slice(pc, pc + LANES)
         self._template = np.full((H, W), OFF_MAP, dtype=np.int8)
         self._template[pr:pr + PATCHES, road_cols] = EMPTY
@@ -111,20 +119,21 @@ class RoadMaps:
         self.base = (roads * H * W + pr * W + pc).astype(np.float64)
         self._base_list = self.base.astype(np.int64).tolist()  # (Python ints, for column_free)
         self._base_col = self.base[:, None]
+        self._base_int_col = self.base.astype(np.intp)[:, None]
         # EMPTY 100, the cars' speeds at stamp time, EGO_AGAIN the ego's second stamp, OFF_MAP NaN.
         self.values = np.zeros((R, _SLOTS))
-        self.values[:, EMPTY + 1] = 100.0
-        self.values[:, OFF_MAP + 1] = np.nan
+        self.values[:, EMPTY + _SLOT] = 100.0
+        self.values[:, OFF_MAP + _SLOT] = np.nan
         self._values_flat = self.values.reshape(-1)
-        self._value_base = roads * _SLOTS + 1
+        self._value_base = roads * _SLOTS + _SLOT
         self._car_value_base = np.repeat(self._value_base, N_CARS)  # per flat (road, car)
         # Scratch arrays, reused every frame (allocating them costs as much as filling them).
         self._row_start = np.empty((R, N_CARS))
         self._samples = np.empty((4, R, N_CARS))
         self._floors = np.empty((4, R, N_CARS))
-        self._top_pairs = np.empty((R, N_CARS, 2), dtype=np.intp)  # (road, car, column)
-        self._top_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None],
-                                          (R, N_CARS, 2)).copy()
+        self._top_row = np.empty((R, N_CARS))
+        self._top_cell = np.empty((R, N_CARS), dtype=np.intp)
+        self._car_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8), (R, N_CARS)).copy()
         self._stamp_rows_t = W * np.arange(4.0)  # the 4 rows from the top (few roads)
         self._stamp_codes = np.broadcast_to(np.arange(N_CARS, dtype=np.int8)[None, :, None, None],
                                             (R, N_CARS, 2, 4)).copy()
@@ -136,12 +145,21 @@ class RoadMaps:
     # ------------------------------------------------------------------------------------------
     # Step 1-2: clear the map, stamp every car
     # ------------------------------------------------------------------------------------------
-    def stamp(self, x: np.ndarray, y: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    def stamp(self, x: np.ndarray, y: np.ndarray, speed: np.ndarray,
+              lane: np.ndarray | None = None, tx: np.ndarray | None = None) -> np.ndarray:
         """Steps 1-2: the map of every road with each car stamped with its ``speed``.
 
+        ``lane`` and ``tx`` (optional, ``tx = 20*lane + 4``, the x a car steers to) save work
+        on many roads: a car with x == tx is in its lane's column (see ``_stamp_tops``).
         Returns where the safety system reads (the argument of ``safety_factors``).
         """
-        self.values[:, 1:N_CARS + 1] = speed
+        self.values[:, _SLOT:N_CARS + _SLOT] = speed
+        self._maybe_busy = None  # (set by _stamp_tops)
+        if self.n_roads >= FEW_ROADS and not self.general_stamps:
+            cells = self._stamp_tops(x, y, lane, tx)
+            if cells is not None:
+                self._undo_off_road_stamps()
+                return cells
         # One array, one numpy call per step (on a few roads the number of calls is what a
         # frame costs): the top row y/10 and the columns, by the original's formulas, of the
         # stamps, (x + 0)/20 and (x + 10)/20, and of the safety system, (x + 7.5)/20.
@@ -152,16 +170,18 @@ class RoadMaps:
         np.floor(samples, out=floors)
         frac = np.subtract(samples[0], floors[0], out=samples[0])  # see ROW_MARGIN
         rows_exact = frac.min() >= ROW_MARGIN and frac.max() <= 1 - ROW_MARGIN
-        if not rows_exact or self.general_stamps:
+        if not rows_exact or self.general_stamps or self.n_roads >= FEW_ROADS:
             cells = self._stamp_samples(x, y)
-        elif self.n_roads < FEW_ROADS:
-            cells = self._stamp_rows(floors)
         else:
-            cells = self._stamp_tops(floors)
-        pr = self.pad_rows  # undo stamps of cars above or below the road (rows -7..-1, 70..79)
+            cells = self._stamp_rows(floors)
+        self._undo_off_road_stamps()
+        return cells
+
+    def _undo_off_road_stamps(self) -> None:
+        """Undo the stamps of cars above or below the road (rows -7..-1, 70..79)."""
+        pr = self.pad_rows
         self.codes[:, pr - 8:pr] = OFF_MAP
         self.codes[:, pr + PATCHES:pr + PATCHES + 11] = OFF_MAP
-        return cells
 
     def _top_cells(self, floors) -> np.ndarray:
         """The flat indices of every car's top cell in its three columns (in ``floors``)."""
@@ -188,21 +208,51 @@ class RoadMaps:
         self._codes_flat[stamps.astype(np.intp)] = self._stamp_codes
         return self._safety_top(cells)
 
-    def _stamp_tops(self, floors) -> np.ndarray:
+    def _stamp_tops(self, x, y, lane, tx) -> np.ndarray | None:
         """Every car covers its 4 rows from the top: write each car's code into its top cells,
         then a cell holds the largest code among the top cells at its own row and the 3 rows
-        above, that is, the last car covering it (many roads: less arithmetic)."""
+        above, that is, the last car covering it (many roads: less arithmetic). Returns None
+        (nothing done) when some car's rows are not exact (``ROW_MARGIN``).
+
+        The columns: a car at x == tx = 20*lane + 4 (in its lane, not changing: all but a few
+        hundred of 10,000 cars on 500 roads) has both stamp columns, floor(x/20) and
+        floor((x + 10)/20), and its safety column floor((x + 7.5)/20) equal to ``lane`` (x/20
+        is lane + 0.2, far from a whole number), so only the other cars' are computed by the
+        formulas, and only they can have a second stamp column.
+        """
         W = self.width
-        cells = self._top_cells(floors)
-        pairs = self._top_pairs  # laid out (road, car, column): car order within each road
-        pairs[:, :, 0] = cells[0]  # (whole numbers: the float -> int conversion is exact)
-        pairs[:, :, 1] = cells[1]
+        rows = np.divide(y, 10.0, out=self._row_start)  # y/10, the original's top row
+        top = np.floor(rows, out=self._top_row)
+        frac = np.subtract(rows, top, out=rows)  # see ROW_MARGIN
+        if not (frac.min() >= ROW_MARGIN and frac.max() <= 1 - ROW_MARGIN):
+            return None
+        # Flat cell indices in integers (the rows are whole numbers: the conversion is exact).
+        top_cells, safety = self._top_cell, self._safety_cell
+        np.copyto(top_cells, top, casting="unsafe")
+        top_cells *= W
+        top_cells += self._base_int_col  # the start of each car's top row
+        by_lane = lane is not None and tx is not None
+        others = np.flatnonzero(x != tx) if by_lane else np.arange(x.size)
+        if others.size:  # the columns x/20, (x + 10)/20, (x + 7.5)/20, flat, by the formulas
+            columns = np.floor((x.take(others) + _COL_DX_T[:, 0]) / 20).astype(np.intp)
+            columns += top_cells.reshape(-1)[others]
+        if by_lane:
+            top_cells += lane
+            np.subtract(top_cells, 4 * W, out=safety)
+        if others.size:
+            top_cells.reshape(-1)[others] = columns[0]
+            safety.reshape(-1)[others] = columns[2] - 4 * W
         tops, pair_maxima = self._tops, self.codes
         np.copyto(tops, self._top_template)
         tops, pair_maxima = tops.reshape(-1), pair_maxima.reshape(-1)
-        # When two cars have the same top cell, numpy assigns in index order: the later car's
-        # code stays, as its stamp would in the original.
-        tops[pairs] = self._top_codes
+        # When two cars have the same top cell, numpy assigns in index order (road by road, car
+        # by car): the later car's code stays, as its stamp would in the original.
+        tops[top_cells] = self._car_codes
+        if others.size:
+            # The second columns' top cells: the largest code there wins. (Where two of them
+            # coincide, the later one, written last, is the larger, and includes the other.)
+            second = columns[1]
+            tops[second] = np.maximum(tops[second], (others % N_CARS).astype(np.int8))
         # Maximum over each cell and the 3 above it (a row is W flat cells): first over pairs
         # of rows (into the old map's array), then over pairs of those (back into ``tops``,
         # which becomes the map). The first 3 rows of the array are padding and stay OFF_MAP.
@@ -210,7 +260,16 @@ class RoadMaps:
         np.maximum(pair_maxima[3 * W:], pair_maxima[W:-2 * W], out=tops[3 * W:])
         self.codes, self._tops = self._tops, self.codes
         self._codes_flat = tops
-        return self._safety_top(cells)
+        # Which cars may have a car in their 4 cells ahead, before stamp resets the rows off the
+        # road: there each cell is the maximum of the top cells at its row and the 3 above, so
+        # the cells 4 and 1 rows above a car's top hold the largest code of the 7 top cells
+        # above it, which covers all 4 cells. That is 2 reads a car instead of 4; a car code
+        # (>= 0; OFF_MAP and EMPTY are below) among them, possibly off the road, makes the
+        # car one whose 4 cells the safety system reads (a few more than need it).
+        nearest = tops.take(safety)
+        np.maximum(nearest, tops[3 * W:].take(safety), out=nearest)
+        self._maybe_busy = np.flatnonzero(nearest >= 0)
+        return safety
 
     def _stamp_samples(self, x, y) -> np.ndarray:
         """The stamps and the safety cells sample by sample, by the original's formulas.
@@ -246,33 +305,40 @@ class RoadMaps:
 
         The minimum over d spreads a NaN from 0/0 as the original's Math.min does. On many
         roads most cars see 4 empty cells (c = 2), so the formula is evaluated only for the
-        cars with at least one car code among them; on a few roads, where each numpy call
-        costs more than its arithmetic, for every car at once.
+        cars with at least one car code among them (after ``_stamp_tops``, the cars it found
+        may have one: those and a few more, for which the formula gives 2 as well); on a few
+        roads, where each numpy call costs more than its arithmetic, for every car at once.
         """
-        if cells.ndim == 2:  # the cells 4 rows above the tops: d = 1..4 are 4 - d rows below
-            cells = np.add(cells, self._rows_below_t, out=self._safety_index)
-        codes = self._codes_flat.take(cells)  # (d, road, car)
-        if self.n_roads < FEW_ROADS:
-            v = self._values_flat.take(codes + self._car_value_base.reshape(c.shape))
-            bound = v / a
-            np.minimum(bound, _SAFETY_CAP_T[:, :, None], out=bound)
-            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
-            np.minimum.reduce(bound, axis=0, out=c)
-            return
-        # As unsigned bytes EMPTY (-1) is 255, so "a car is there" is "code < 20".
-        nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
-        busy = np.flatnonzero(nearest < N_CARS)
-        c = c.reshape(-1)  # a view, in (road, car) order
-        c.fill(2.0)
-        if busy.size:
+        if cells.ndim == 2 and self._maybe_busy is not None:  # (many roads: _stamp_tops)
+            busy = self._maybe_busy
+            # d = 1..4 are 4 - d rows below the farthest cell
+            codes = self._codes_flat.take(cells.reshape(-1)[busy] + self._rows_below_t[:, 0])
+        else:
+            if cells.ndim == 2:  # the cells 4 rows above the tops: d = 1..4 are 4 - d rows below
+                cells = np.add(cells, self._rows_below_t, out=self._safety_index)
+            codes = self._codes_flat.take(cells)  # (d, road, car)
+            if self.n_roads < FEW_ROADS:
+                v = self._values_flat.take(codes + self._car_value_base.reshape(c.shape))
+                bound = v / a
+                np.minimum(bound, _SAFETY_CAP_T[:, :, None], out=bound)
+                bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
+                np.minimum.reduce(bound, axis=0, out=c)
+                return
+            # As unsigned bytes EMPTY (-1) and OFF_MAP (-2) are 255 and 254: "a car is there"
+            # is "code < 20".
+            nearest = np.minimum.reduce(codes.view(np.uint8), axis=0)
+            busy = np.flatnonzero(nearest < N_CARS)
             # (take keeps the (d, car) layout C-ordered, so the minimum over d below is fast;
             # fancy indexing codes[:, busy] would return it transposed in memory.)
             codes = codes.reshape(4, -1).take(busy, axis=1)
-            v = self._values_flat.take(codes + self._car_value_base[busy])
+        c = c.reshape(-1)  # a view, in (road, car) order
+        c.fill(2.0)
+        if busy.size:
+            v = self._values_flat.take(np.add(codes, self._car_value_base[busy], dtype=np.intp))
             bound = v / a.reshape(-1)[busy]
             np.minimum(bound, _SAFETY_CAP_T, out=bound)
-            bound[~(v < 100)] = 2.0  # empty (100) and off the road (NaN): no limit
-            c[busy] = bound.min(axis=0)
+            np.copyto(bound, 2.0, where=~(v < 100))  # empty (100), off the road (NaN): no limit
+            c[busy] = np.minimum.reduce(bound, axis=0)
 
     # ------------------------------------------------------------------------------------------
     # Step 6 and the readers
@@ -280,7 +346,7 @@ class RoadMaps:
     def stamp_ego_again(self, x0: np.ndarray, y0: np.ndarray, speed0: np.ndarray) -> None:
         """Step 6: the ego's cells (on the road) get its speed after the safety system."""
         W = self.width
-        self.values[:, EGO_AGAIN + 1] = speed0
+        self.values[:, EGO_AGAIN + _SLOT] = speed0
         rows = np.floor((y0[:, None] + _SAMPLE_DY) / 10) * W
         cols = np.floor((x0[:, None] + _SAMPLE_DX) / 20) + self.base[:, None]
         flat = (rows[:, :, None] + cols[:, None, :]).astype(np.intp)
@@ -299,31 +365,30 @@ class RoadMaps:
         codes = self._codes_flat.take(flat.astype(np.intp))
         return self._values_flat.take(codes + self._value_base[roads])
 
-    def column_free(self, requests) -> list[bool]:
-        """The cell check of a lane change (``Simulation.try_lane_change``), for a few cars:
+    def column_free(self, road: int, x: float, y: float, a: float, s: float) -> bool:
+        """The cell check of a lane change (``Simulation.try_lane_change``), for one car:
         whether every cell of column ``(x + 7.5)/20 + s`` at rows ``y/10 + f``, for f = -3a,
-        -3a + 1, ... while f < 4, is free. ``requests``: one tuple (road, x, y, a, s) per car.
+        -3a + 1, ... while f < 4, is free.
 
-        One car at a time in Python floats (the same doubles as numpy's), stopping at the first
-        blocked cell: for the 20 or so random requests of a 500-road frame this costs less than
-        a dozen numpy calls on (requests, 12) arrays. A cell is free when it holds ``EMPTY``:
-        every other code's value is NaN or a speed ``c*a`` (at most 2 * 2.02), never >= 100.
+        In Python floats (the same doubles as numpy's), stopping at the first blocked cell:
+        for the 20 or so random requests of a 500-road frame this costs less than a dozen
+        numpy calls on (requests, 12) arrays. A cell is free when it holds ``EMPTY``: every
+        other code's value is NaN or a speed ``c*a`` (at most 2 * 2.02), never >= 100.
         """
-        codes, W, base = memoryview(self._codes_flat), self.width, self._base_list
-        out = []
-        for road, xi, yi, ai, si in requests:
-            col = base[road] + math.floor((xi + 7.5) / 20 + si)
-            f = -3 * ai
-            while f < 4 and codes[col + W * math.floor(yi / 10 + f)] == EMPTY:
-                f += 1
-            out.append(f >= 4)
-        return out
+        codes, W = memoryview(self._codes_flat), self.width
+        col = self._base_list[road] + math.floor((x + 7.5) / 20 + s)
+        z, f = y / 10, -3 * a  # (y/10 is the same double at every step)
+        while f < 4:
+            if codes[col + W * math.floor(z + f)] != EMPTY:
+                return False
+            f += 1
+        return True
 
     def road_values(self) -> np.ndarray:
         """Every road's map of values, shape (n_roads, 70 patches, 7 lanes): 100 empty, else
         the speed the car covering the cell was stamped with."""
         pr, pc = self.pad_rows, self.pad_cols
-        codes = self.codes[:, pr:pr + PATCHES, pc:pc + LANES].astype(np.intp) + 1
+        codes = self.codes[:, pr:pr + PATCHES, pc:pc + LANES].astype(np.intp) + _SLOT
         return np.take_along_axis(self.values, codes.reshape(self.n_roads, -1),
                                   axis=1).reshape(codes.shape)
 
@@ -366,25 +431,28 @@ class LaneChangeDraws:
         first = maybe[rng.to_uniform(states.reshape(-1)[maybe]) > threshold]
         if not first.size:
             return v_next, none, none, none
-        # The first triggered car of each road (``first`` is in road-major order).
-        roads, j = np.divmod(first, nw)
-        keep = np.ones(len(roads), dtype=bool)
-        keep[1:] = roads[1:] != roads[:-1]
+        # The first triggered car of each road (``first`` is in road-major order; for the 20 or
+        # so of a 500-road frame, skipping a road's later ones in Python costs less than numpy).
         out_roads, out_cars, out_dirs = [], [], []
-        multiplier, modulus = rng.MULTIPLIER, rng.MODULUS
-        for road, j0 in zip(roads[keep].tolist(), j[keep].tolist()):
-            state = int(states[road, j0])
+        multiplier, modulus, uniform = rng.MULTIPLIER, rng.MODULUS, rng.uniform
+        flat_states, last_road = states.reshape(-1), -1
+        for k in first.tolist():
+            road, j0 = divmod(k, nw)
+            if road == last_road:
+                continue
+            last_road = road
+            state = int(flat_states[k])
             c_road = c_white[road]  # (read only for the rare draws above LANE_CHANGE_STATE)
             car = j0
             while True:  # car ``car`` has triggered with the draw ``state``
                 state = state * multiplier % modulus
                 out_roads.append(road)
                 out_cars.append(car)
-                out_dirs.append(-1 if rng.uniform(state) > 0.5 else 1)
+                out_dirs.append(-1 if uniform(state) > 0.5 else 1)
                 car += 1
                 while car < nw:
                     state = state * multiplier % modulus
-                    if state > LANE_CHANGE_STATE and rng.uniform(state) > 0.99 + 0.004 * c_road[car]:
+                    if state > LANE_CHANGE_STATE and uniform(state) > 0.99 + 0.004 * c_road[car]:
                         break
                     car += 1
                 else:
