@@ -310,23 +310,28 @@ def test_many_road_stamps_by_lane_equal_the_column_formulas():
     assert changing > 100  # the shortcut's other branch (cars between lanes) was exercised
 
 
-def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas():
-    # With y/10 a whole number the shifted samples may floor either way: _stamp falls back to
-    # the sample-by-sample stamps (and the safety cells are read by the original's formulas).
-    sim = fresh()
+@pytest.mark.parametrize("n_roads", [1, 30])
+def test_a_car_on_a_row_boundary_is_stamped_by_the_original_formulas(n_roads):
+    # With y/10 a whole number the shifted samples may floor either way: stamp falls back to
+    # the sample-by-sample stamps (on one road instead of _stamp_rows, on many instead of
+    # _stamp_tops), whose safety cells, (d, road, car), are read by the original's formulas.
+    sim = fresh(n_roads)
     clear_road(sim)
     sim.frame(NO_ACTION)
     sim.x[0, 4] = sim.tx[0, 4] = 44.0
     sim.lane[0, 4], sim.y[0, 4] = 2, 300.0  # rows 30..33 exactly
-    calls = []
-    for name in ("_stamp_rows", "_stamp_tops"):
-        kernel = getattr(sim.map, name)
-        setattr(sim.map, name, lambda floors, k=kernel: calls.append("fast") or k(floors))
-    cells = sim.map.stamp(sim.x, sim.y, sim.speed)
-    assert calls == [] and cells.shape == (4, 1, 20)
+    cells = sim.map.stamp(sim.x, sim.y, sim.speed, sim.lane, sim.tx)
+    assert cells.shape == (4, n_roads, 20)
     pr, pc = sim.map.pad_rows, sim.map.pad_cols
     column = sim.map.codes[0, pr:pr + PATCHES, pc + 2]
     assert list(np.flatnonzero(column == 4)) == [30, 31, 32, 33]
+
+
+def test_a_lane_change_of_two_lanes_is_refused():
+    sim = fresh()
+    sim.frame(NO_ACTION)
+    with pytest.raises(ValueError, match=r"direction must be -1 \(left\) or \+1 \(right\)"):
+        sim.try_lane_change(np.array([0]), np.array([1]), np.array([2]))
 
 
 def test_lane_change_requests_car_by_car_and_in_numpy_agree(monkeypatch):

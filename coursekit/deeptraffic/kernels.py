@@ -19,9 +19,10 @@ blocks, as the original's default 0 does), and the learning input maps NaN to 0.
 
 Where cars overlap, the later car's stamp wins (the original stamps in car order), so a cell
 holds the *largest* index of the cars covering it. The codes are ordered for that:
-``OFF_MAP`` (-2) < ``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN``. (Where a maximum meets
-``OFF_MAP``, at the road's ends, the rows are reset to ``OFF_MAP`` afterwards; below the others
-it lets the safety system see the cars there first, see ``_stamp_tops``.)
+``OFF_MAP`` (-2) < ``EMPTY`` (-1) < cars 0..19 < ``EGO_AGAIN``. ``OFF_MAP`` is the lowest so
+that a maximum never hides a car behind padding: ``_stamp_tops`` and its presence test for the
+safety system take maxima that reach the rows above and below the road, which ``stamp`` then
+resets to ``OFF_MAP``.
 
 Three ways to stamp (rule: "stamp: write c*a into the covered cells", step 2)
 -----------------------------------------------------------------------------
@@ -67,8 +68,8 @@ __all__ = ["EGO_AGAIN", "EMPTY", "FEW_ROADS", "OFF_MAP", "LaneChangeDraws", "Roa
 # Codes stored in the map (0..19 are car indices), ordered so that a later car's stamp is the
 # larger code (module docstring). ``RoadMaps.values`` keeps code k's value in slot k + _SLOT.
 OFF_MAP, EMPTY, EGO_AGAIN = -2, -1, 20
-_SLOT = -OFF_MAP  # value slots per road: OFF_MAP, EMPTY, the 20 cars, EGO_AGAIN
-_SLOTS = EGO_AGAIN + _SLOT + 1
+_SLOT = -OFF_MAP  # the offset of code k's slot (OFF_MAP's is slot 0)
+_SLOTS = EGO_AGAIN + _SLOT + 1  # 23 slots per road: OFF_MAP, EMPTY, the 20 cars, EGO_AGAIN
 # Below this many roads each numpy call costs more than its arithmetic, so the stamps and the
 # safety system take the way with fewer calls; from it on the way with less arithmetic.
 FEW_ROADS = 16
@@ -83,10 +84,11 @@ _DIVISOR_T = np.array([10.0, 20.0, 20.0, 20.0])[:, None, None]
 class RoadMaps:
     """The occupancy maps of ``n_roads`` roads, with a padding of ``OFF_MAP`` cells.
 
-    ``codes`` (n_roads, H, W) int8 holds the map (road rows 0..69 start at array row
-    ``pad_rows``, lanes 0..6 at column ``pad_cols``, the columns right of lane 6 are the next
-    row's first ones); ``values`` (n_roads, 23) the value of
-    each code. Cell (row, lane) of road i is flat index ``base[i] + row*width + lane`` of
+    ``codes`` (n_roads, H, W) int8 holds the map: road rows 0..69 start at array row
+    ``pad_rows``; lanes 0..6 are the columns ``pad_cols``..``pad_cols + 6``, the last ones (a
+    row has no right padding: a read up to ``pad_cols`` lanes right of lane 6 lands in the next
+    row's left padding, ``OFF_MAP``). ``values`` (n_roads, 23) holds the value of each code
+    (code k in slot k + 2). Cell (row, lane) of road i is flat index ``base[i] + row*width + lane`` of
     ``codes``; ``base`` is float64 so that index arithmetic on floored float coordinates needs
     one conversion at the end. The padding is wide enough that every read and stamp lands
     inside the array: cars live in y in [-68, 768] (rows -7..79), the lane-change checks read
@@ -149,8 +151,10 @@ class RoadMaps:
               lane: np.ndarray | None = None, tx: np.ndarray | None = None) -> np.ndarray:
         """Steps 1-2: the map of every road with each car stamped with its ``speed``.
 
-        ``lane`` and ``tx`` (optional, ``tx = 20*lane + 4``, the x a car steers to) save work
-        on many roads: a car with x == tx is in its lane's column (see ``_stamp_tops``).
+        ``lane`` and ``tx`` (optional; they must satisfy ``tx == 20*lane + 4``, as
+        ``Simulation`` keeps them) save work on many roads: a car with x == tx is stamped and
+        read in column ``lane`` without the column formulas (``_stamp_tops`` says why that
+        changes no cell); without them every car's columns come from the formulas.
         Returns where the safety system reads (the argument of ``safety_factors``).
         """
         self.values[:, _SLOT:N_CARS + _SLOT] = speed
@@ -211,14 +215,17 @@ class RoadMaps:
     def _stamp_tops(self, x, y, lane, tx) -> np.ndarray | None:
         """Every car covers its 4 rows from the top: write each car's code into its top cells,
         then a cell holds the largest code among the top cells at its own row and the 3 rows
-        above, that is, the last car covering it (many roads: less arithmetic). Returns None
-        (nothing done) when some car's rows are not exact (``ROW_MARGIN``).
+        above, that is, the last car covering it (many roads: less arithmetic). Returns, per
+        car, the cell 4 rows above its top in its safety column, (road, car), and marks the
+        cars the safety system must read (``_maybe_busy``); returns None (nothing done) when
+        some car's rows are not exact (``ROW_MARGIN``).
 
         The columns: a car at x == tx = 20*lane + 4 (in its lane, not changing: all but a few
         hundred of 10,000 cars on 500 roads) has both stamp columns, floor(x/20) and
-        floor((x + 10)/20), and its safety column floor((x + 7.5)/20) equal to ``lane`` (x/20
-        is lane + 0.2, far from a whole number), so only the other cars' are computed by the
-        formulas, and only they can have a second stamp column.
+        floor((x + 10)/20), and its safety column floor((x + 7.5)/20) equal to ``lane`` (x/20,
+        (x + 10)/20 and (x + 7.5)/20 are lane + 0.2, 0.7 and 0.575: far from a whole number, so
+        rounding cannot move a floor), so only the other cars' are computed by the formulas,
+        and only they can have a second stamp column.
         """
         W = self.width
         rows = np.divide(y, 10.0, out=self._row_start)  # y/10, the original's top row
@@ -264,8 +271,10 @@ class RoadMaps:
         # road: there each cell is the maximum of the top cells at its row and the 3 above, so
         # the cells 4 and 1 rows above a car's top hold the largest code of the 7 top cells
         # above it, which covers all 4 cells. That is 2 reads a car instead of 4; a car code
-        # (>= 0; OFF_MAP and EMPTY are below) among them, possibly off the road, makes the
-        # car one whose 4 cells the safety system reads (a few more than need it).
+        # (>= 0; OFF_MAP and EMPTY are below) among them makes the car one whose 4 cells the
+        # safety system reads: the cars with a car in their 4 cells, and those whose cells reach
+        # a car above or below the road (those cells are reset to OFF_MAP; the formula gives
+        # them c = 2, as for the others).
         nearest = tops.take(safety)
         np.maximum(nearest, tops[3 * W:].take(safety), out=nearest)
         self._maybe_busy = np.flatnonzero(nearest >= 0)
@@ -299,14 +308,15 @@ class RoadMaps:
         """The safety system, into ``c``: ``c = min(2, 0.5*(d-1), v/a)`` over the occupied cells
         d = 1..4 ahead (v < 100).
 
-        ``cells``: what ``stamp`` returned: the flat indices of those cells, (d, road, car),
-        or, when they are the 4 consecutive rows above each car's top, the index of the
-        farthest one, (road, car). ``c`` must be C-contiguous.
+        ``cells``: what the last call of ``stamp`` returned (the cars ``_stamp_tops`` marked
+        belong to it): the flat indices of those cells, (d, road, car), or, when they are the
+        4 consecutive rows above each car's top, the index of the farthest one, (road, car).
+        ``c`` must be C-contiguous.
 
         The minimum over d spreads a NaN from 0/0 as the original's Math.min does. On many
         roads most cars see 4 empty cells (c = 2), so the formula is evaluated only for the
-        cars with at least one car code among them (after ``_stamp_tops``, the cars it found
-        may have one: those and a few more, for which the formula gives 2 as well); on a few
+        cars with at least one car code among them (after ``_stamp_tops``, only the cars it
+        marked, ``_maybe_busy``: see there); on a few
         roads, where each numpy call costs more than its arithmetic, for every car at once.
         """
         if cells.ndim == 2 and self._maybe_busy is not None:  # (many roads: _stamp_tops)

@@ -92,7 +92,8 @@ class Simulation:
     """``n_roads`` independent DeepTraffic roads advancing together, one frame per call.
 
     Per-car state arrays have shape (n_roads, 20): ``x``, ``y`` (top-left corner, px), ``lane``
-    (target lane), ``tx`` (the x it steers to), ``a`` (gas), ``c`` (safety factor), ``speed``
+    (target lane), ``tx`` (the x it steers to: always ``20*lane + 4``; the map's kernels rely
+    on it, so set the two together), ``a`` (gas), ``c`` (safety factor), ``speed``
     (``c*a``). ``u`` and ``v`` are the roads' two Park-Miller streams (int64 states),
     ``scroll`` (n_roads, 1) the original's E, ``speed_sums`` (n_roads, n_red) its N (the
     reward's sum of speeds since the last decision), ``score_sum`` (n_roads,) its O,
@@ -409,6 +410,9 @@ class Simulation:
         s = np.asarray(direction, dtype=np.float64)
         if s.shape != roads.shape:  # (broadcast_to costs more than the rest of a small call)
             s = np.broadcast_to(s, roads.shape)
+        if not np.all(np.abs(s) == 1):
+            # (another step would read a column of the next or previous row of the map)
+            raise ValueError(f"direction must be -1 (left) or +1 (right), got {np.unique(s)}")
         flat = roads * N_CARS + cars
         x, y, a, lane = self.x.take(flat), self.y.take(flat), self.a.take(flat), self.lane.take(flat)
         if len(roads) <= FEW_REQUESTS:  # car by car in Python (see RoadMaps.column_free)
