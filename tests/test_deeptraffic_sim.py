@@ -274,6 +274,16 @@ def test_convnetjs_network_gives_the_originals_outputs():
         evaluate(path, runs=1, frames=2, patches_ahead=5)
 
 
+def in_lockstep(sim_a, sim_b, frames):
+    """Run two simulations frame by frame with the same random actions; yield after each."""
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    with np.errstate(all="ignore"):
+        for frame in range(frames):
+            sim_a.frame(lambda x: rng_a.integers(0, 5, len(x)))
+            sim_b.frame(lambda x: rng_b.integers(0, 5, len(x)))
+            yield frame
+
+
 @pytest.mark.parametrize("n_roads", [3, 30])  # below and above kernels.FEW_ROADS
 def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
     # _stamp_rows (few roads: one division per car, 8 cells) and _stamp_tops (many roads: top
@@ -282,13 +292,9 @@ def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
     assert (n_roads < FEW_ROADS) == (n_roads == 3)
     fast, general = fresh(n_roads, seed=3), fresh(n_roads, seed=3)
     general.map.general_stamps = True
-    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
-    with np.errstate(all="ignore"):
-        for _ in range(800):
-            fast.frame(lambda x: rng_a.integers(0, 5, len(x)))
-            general.frame(lambda x: rng_b.integers(0, 5, len(x)))
-            assert np.array_equal(fast.map.codes, general.map.codes)
-            assert np.array_equal(fast.y, general.y) and np.array_equal(fast.c, general.c)
+    for _ in in_lockstep(fast, general, frames=800):
+        assert np.array_equal(fast.map.codes, general.map.codes)
+        assert np.array_equal(fast.y, general.y) and np.array_equal(fast.c, general.c)
 
 
 def test_many_road_stamps_by_lane_equal_the_column_formulas():
@@ -298,15 +304,11 @@ def test_many_road_stamps_by_lane_equal_the_column_formulas():
     by_lane, by_formula = fresh(30, seed=3), fresh(30, seed=3)
     stamp = by_formula.map.stamp
     by_formula.map.stamp = lambda x, y, speed, lane=None, tx=None: stamp(x, y, speed)
-    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     changing = 0
-    with np.errstate(all="ignore"):
-        for _ in range(600):
-            by_lane.frame(lambda x: rng_a.integers(0, 5, len(x)))
-            by_formula.frame(lambda x: rng_b.integers(0, 5, len(x)))
-            assert np.array_equal(by_lane.map.codes, by_formula.map.codes)
-            assert np.array_equal(by_lane.c, by_formula.c) and np.array_equal(by_lane.y, by_formula.y)
-            changing += int(np.sum(by_lane.x != by_lane.tx))
+    for _ in in_lockstep(by_lane, by_formula, frames=600):
+        assert np.array_equal(by_lane.map.codes, by_formula.map.codes)
+        assert np.array_equal(by_lane.c, by_formula.c) and np.array_equal(by_lane.y, by_formula.y)
+        changing += int(np.sum(by_lane.x != by_lane.tx))
     assert changing > 100  # the shortcut's other branch (cars between lanes) was exercised
 
 
