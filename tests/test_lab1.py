@@ -156,17 +156,13 @@ def _appends_only_after_sweeps(world, gamma, tol=1e-10, history=None):
 
 
 def _updates_in_place(world, gamma, tol=1e-10, history=None):
-    V = np.zeros(world.n_states)
+    # A loop that writes every sweep into one array (V[:] = V_new) appends that array each
+    # time: history holds the final values once per sweep.
+    inner = [] if history is not None else None
+    V = value_iteration(world, gamma, tol, inner)
     if history is not None:
-        history.append(V)
-    while True:
-        V_new = q_from_values(world, V, gamma).max(axis=1)
-        change = np.abs(V_new - V).max()
-        V[:] = V_new
-        if history is not None:
-            history.append(V)
-        if change < tol:
-            return V
+        history.extend([V] * len(inner))
+    return V
 
 
 def _appends_twice(world, gamma, tol=1e-10, history=None):
