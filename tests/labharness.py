@@ -64,7 +64,7 @@ def failing_cases(question, cases, answer) -> list[str]:
 
 def grade_solution_and_blank(solution: Path, tmp_path: Path, **options) -> tuple[dict, dict]:
     """Grade the solution notebook and the blank student notebook made from it (the real
-    grader, two workers); their records."""
+    grader, two workers); their records. The solution must grade with no cell raising."""
     submissions = tmp_path / "submissions"
     submissions.mkdir()
     (submissions / "solution.ipynb").write_bytes(solution.read_bytes())
@@ -74,6 +74,9 @@ def grade_solution_and_blank(solution: Path, tmp_path: Path, **options) -> tuple
     by_name = {Path(r["file"]).stem: r for r in records}
     solution_record, blank = by_name["solution"], by_name["blank"]
     assert solution_record["status"] == "graded", solution_record["notes"]
+    # Labs 3 and 4's solutions run here only, not under nbval too (pyproject.toml): no cell of
+    # the solution may raise.
+    assert not [n for n in solution_record["notes"] if " raised " in n], solution_record["notes"]
     assert blank["status"] == "graded", blank["notes"]
     return solution_record, blank
 

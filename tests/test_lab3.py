@@ -4,18 +4,22 @@ solution and the blank lab grade as they should."""
 import re
 from pathlib import Path
 
-import nbformat
 import numpy as np
 import pytest
 import torch
-from labharness import assert_passes_every_case, lab_cases, passing_cases
+from labharness import (
+    assert_blank_scores_zero,
+    assert_full_marks,
+    assert_passes_every_case,
+    grade_solution_and_blank,
+    lab_cases,
+    passing_cases,
+)
 
 from coursekit.checking import decode, encode
 from coursekit.deeptraffic import Agent, default_config
 from coursekit.deeptraffic.brain import build_network
-from coursekit.grading import GradeOptions, grade
 from coursekit.labs.lab3 import PASS_MARK, check, lab, net_score
-from coursekit.notebooks import make_student_notebook, read_lab
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLUTION = ROOT / "solutions" / "lab3_deeptraffic.ipynb"
@@ -116,19 +120,10 @@ def test_a_forged_net_is_refused_not_run():
 
 
 def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
-    submissions = tmp_path / "submissions"
-    submissions.mkdir()
-    (submissions / "solution.ipynb").write_bytes(SOLUTION.read_bytes())
-    nbformat.write(make_student_notebook(read_lab(SOLUTION)), submissions / "blank.ipynb")
-    records = grade(str(SOLUTION), submissions, tmp_path / "out", workers=2,
-                    options=GradeOptions(timeout=1500, cell_timeout=1200), progress=False)
-    by_name = {Path(r["file"]).stem: r for r in records}
-    solution, blank = by_name["solution"], by_name["blank"]
-    assert solution["status"] == "graded", solution["notes"]
+    solution, blank = grade_solution_and_blank(SOLUTION, tmp_path, timeout=1500,
+                                               cell_timeout=1200)
+    assert_full_marks(solution, ANSWERS)
     questions = solution["questions"]
-    for qid in ANSWERS:
-        assert questions[qid]["points"] == questions[qid]["max"], (qid, questions[qid])
-        assert questions[qid]["hidden_passed"] == questions[qid]["hidden_total"] > 0
     # The solution's config (32 updates of 128 per decision of 256 roads, the learning rate
     # falling from 0.0005 to 0.0001), trained with seeds 0, 1, 2, 3 on this kind of machine,
     # scored 70.98, 71.50, 70.69 and 71.38 mph (fast evaluation, 500 x 2000;
@@ -141,6 +136,4 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     scores = [float(m) for c in q8["public"] if not c["passed"]
               for m in re.findall(r"your net scores ([0-9.]+) mph", c["message"])]
     assert q8["points"] == 2 or (q8["points"] == 1 and scores and 68 <= scores[0] < 71), q8
-    assert blank["status"] == "graded" and blank["total"] == 0
-    for qid in ANSWERS:
-        assert blank["questions"][qid]["note"].lower().rstrip(".") == "not implemented yet", qid
+    assert_blank_scores_zero(blank, ANSWERS)

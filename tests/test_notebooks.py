@@ -93,3 +93,30 @@ def test_committed_notebooks_are_small_and_labs_have_no_outputs():
     for folder in ("solutions", "lectures"):
         for path in (ROOT / folder).glob("*.ipynb"):
             assert path.stat().st_size < 300_000, f"{path} is {path.stat().st_size} bytes"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "solutions").glob("*.ipynb")), ids=lambda p: p.stem)
+def test_check_cells_check_each_question_of_their_lab_by_its_name(path):
+    """Every check cell is ``check("qid")`` or ``check("qid", name)`` calls on the lab's own
+    questions, ``name`` being the one the question's answer defines, and every question is
+    checked. (The grader does not run check cells, and Labs 3 and 4's solutions are not run
+    under nbval: this is what holds their check cells to the lab.)"""
+    import ast
+    import importlib
+
+    source = read_lab(path)
+    lab = importlib.import_module(source.checks_module).lab
+    checked = []
+    for index, cell in source.cells_of("check"):
+        for statement in ast.parse(cell.source).body:
+            call = statement.value if isinstance(statement, ast.Expr) else None
+            assert (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)
+                    and call.func.id == "check" and not call.keywords
+                    and 1 <= len(call.args) <= 2 and isinstance(call.args[0], ast.Constant)
+                    ), f"cell {index}: {ast.unparse(statement)} is not check('qid'[, name])"
+            qid = call.args[0].value
+            assert qid in lab.questions, f"cell {index}: no question {qid!r} in {lab.name}"
+            if len(call.args) == 2:
+                assert ast.unparse(call.args[1]) == lab[qid].name, (index, qid, lab[qid].name)
+            checked.append(qid)
+    assert sorted(checked) == sorted(lab.questions), (path.name, checked)
