@@ -120,3 +120,14 @@ def test_check_cells_check_each_question_of_their_lab_by_its_name(path):
                 assert ast.unparse(call.args[1]) == lab[qid].name, (index, qid, lab[qid].name)
             checked.append(qid)
     assert sorted(checked) == sorted(lab.questions), (path.name, checked)
+
+
+def test_reading_notebooks_after_import_coursekit_skips_the_iri_grammar():
+    """jsonschema, under nbformat, compiles rfc3987_syntax's grammar when it is installed
+    (about 2 s of CPU in every process that reads a notebook: each ``coursekit grade`` and
+    each grading worker); coursekit keeps it from being imported (``coursekit/__init__.py``)."""
+    code = ("import sys, coursekit, nbformat; import jsonschema._format; "
+            "print(type(sys.modules.get('rfc3987_syntax')).__name__)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.strip() == "NoneType", done.stdout

@@ -35,11 +35,8 @@ import subprocess
 import sys
 import traceback
 
-# jsonschema (under nbformat) imports rfc3987_syntax, when installed, to check "iri" strings,
-# which compiles a grammar: about 2 s of CPU in every sandbox, for a check no notebook needs.
-sys.modules.setdefault("rfc3987_syntax", None)  # (None: "import rfc3987_syntax" fails)
-
-from coursekit.grading.kernel import MIME_CALL, MIME_RESULT  # noqa: E402
+# (importing coursekit first keeps nbclient's jsonschema from compiling rfc3987_syntax's grammar)
+from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
 
 MAX_RESTARTS = 8
 INTERRUPT_GRACE = 5  # s a timed-out cell has to stop after the interrupt, or it is lost
