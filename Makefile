@@ -31,8 +31,8 @@ $(STAMP): pyproject.toml Makefile
 course: $(STAMP)
 	$(BIN)/jupyter lab --notebook-dir=. $$([ "$$(id -u)" = 0 ] && echo --allow-root)
 
-# Three workers on two cores: about half of the suite's time is waiting (kernels starting,
-# sandboxes, subprocesses; measured 1,390 s of CPU in 1,332 s on 2 cores with two workers), which
-# a third worker fills. A file's tests (a notebook's cells) stay on one worker.
+# Three workers on two cores: a worker often waits (kernels starting, sandboxes, subprocesses),
+# and with a third one both cores stay busy (measured: 99-100 % busy from start to end, read
+# from /proc/stat every 10 s). A file's tests (a notebook's cells) stay on one worker.
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 3 --dist loadfile
