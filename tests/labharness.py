@@ -74,8 +74,9 @@ def grade_solution_and_blank(solution: Path, tmp_path: Path, **options) -> tuple
     by_name = {Path(r["file"]).stem: r for r in records}
     solution_record, blank = by_name["solution"], by_name["blank"]
     assert solution_record["status"] == "graded", solution_record["notes"]
-    # Labs 3 and 4's solutions run here only, not under nbval too (pyproject.toml): no cell of
-    # the solution may raise.
+    # No cell of a solution may raise: Labs 3 and 4's run only here, not under nbval too
+    # (pyproject.toml). (The grader notes every error but NotImplementedError, which it reads
+    # as a question not answered yet.)
     assert not [n for n in solution_record["notes"] if " raised " in n], solution_record["notes"]
     assert blank["status"] == "graded", blank["notes"]
     return solution_record, blank

@@ -127,7 +127,7 @@ def test_reading_notebooks_after_import_coursekit_skips_the_iri_grammar():
     (about 2 s of CPU in every process that reads a notebook: each ``coursekit grade`` and
     each grading worker); coursekit keeps it from being imported (``coursekit/__init__.py``)."""
     code = ("import sys, coursekit, nbformat; import jsonschema._format; "
-            "print(type(sys.modules.get('rfc3987_syntax')).__name__)")
+            "print(repr(sys.modules.get('rfc3987_syntax', 'absent')))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
-    assert done.stdout.strip() == "NoneType", done.stdout
+    assert done.stdout.strip() == "None", done.stdout  # blocked, not imported nor just absent

@@ -35,7 +35,8 @@ import subprocess
 import sys
 import traceback
 
-# (importing coursekit first keeps nbclient's jsonschema from compiling rfc3987_syntax's grammar)
+# (run as ``python -m coursekit.grading.worker``: coursekit's __init__ has run before this line,
+# and keeps nbclient's jsonschema from compiling rfc3987_syntax's grammar)
 from coursekit.grading.kernel import MIME_CALL, MIME_RESULT
 
 MAX_RESTARTS = 8
