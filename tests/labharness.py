@@ -62,6 +62,14 @@ def failing_cases(question, cases, answer) -> list[str]:
     return [case.description for case in cases if not judge(question, case, answer).passed]
 
 
+def check_in_notebook(check, qid: str, **namespace):
+    """``check(qid)`` as a notebook's check cell calls it, with no answer: the answer is found by
+    its name in the notebook's globals, here ``namespace``. Returns the report."""
+    notebook = {"check": check, **namespace}
+    exec(f"report = check({qid!r}, quiet=True)", notebook)
+    return notebook["report"]
+
+
 def grade_solution_and_blank(solution: Path, tmp_path: Path, **options) -> tuple[dict, dict]:
     """Grade the solution notebook and the blank student notebook made from it (the real
     grader, two workers); their records. The solution must grade with no cell raising."""

@@ -11,6 +11,7 @@ from labharness import (
     assert_blank_scores_zero,
     assert_full_marks,
     assert_passes_every_case,
+    check_in_notebook,
     grade_solution_and_blank,
     lab_cases,
     passing_cases,
@@ -109,10 +110,7 @@ def test_a_net_travels_as_data_and_is_judged_by_its_score():
     report = str(check("q7", default_config(), quiet=True))  # my_net = config
     assert "my_net is a coursekit.deeptraffic.brain.TrainingConfig object: expected the " \
         "trained net" in report and "assign my_net = agent" in report, report
-    # The notebook's check cell, check("q7"), finds my_net in the notebook's namespace.
-    notebook = {"check": check, "my_net": default_config()}
-    exec('report = str(check("q7", quiet=True))', notebook)
-    assert notebook["report"] == report
+    assert str(check_in_notebook(check, "q7", my_net=default_config())) == report
 
 
 def test_a_forged_net_is_refused_not_run():

@@ -10,6 +10,7 @@ from labharness import (
     assert_blank_scores_zero,
     assert_full_marks,
     assert_passes_every_case,
+    check_in_notebook,
     grade_solution_and_blank,
     judge,
     lab_cases,
@@ -284,10 +285,7 @@ def test_a_network_for_a_policy_gets_the_hint_of_its_own_question(qid, says, nev
     report = check(qid, MLP(6, 1), quiet=True)  # what a policy's .net is
     message = report.outcomes[0].message
     assert not report and message == says, message
-    # The notebook's check cell, check(qid), finds the answer in the notebook's namespace.
-    notebook = {"check": check, lab[qid].name: MLP(6, 1)}
-    exec(f"report = check({qid!r}, quiet=True)", notebook)
-    assert notebook["report"].outcomes[0].message == says
+    assert check_in_notebook(check, qid, **{lab[qid].name: MLP(6, 1)}).outcomes[0].message == says
     assert not any(word in message for word in never), message
     assert says.split(": expected ")[1] in lab[qid].judge_answer(lab[qid].cases()[0], {}).message
 
