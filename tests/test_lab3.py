@@ -127,12 +127,13 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     assert_full_marks(solution, ANSWERS)
     questions = solution["questions"]
     # The solution's config (32 updates of 128 per decision of 256 roads, the learning rate
-    # falling from 0.0005 to 0.0001), trained with seeds 0, 1, 2, 3 on this kind of machine,
-    # scored 70.98, 71.50, 70.69 and 71.38 mph (fast evaluation, 500 x 2000;
-    # benchmarks/bench_deeptraffic_train.py --lab3). q8's first mark, 68 mph, holds with a
-    # margin of 2.69 mph over the slowest seed, more than the 2.03 mph the same seed has
-    # scored apart on two machines (69.2 and 67.17, issue 13); 71 fails for two seeds, so
-    # q8's second point is checked for consistency with the score only.
+    # falling from 0.0005 to 0.0001, epsilon_min 0.02), trained with seeds 0, 1, 2, 3 on this
+    # kind of machine, scored 71.38, 71.14, 71.28 and 71.20 mph, with seeds 4-7 70.31, 71.41,
+    # 70.07 and 70.78 (fast evaluation, 500 x 2000; benchmarks/results_deeptraffic_train.md).
+    # q8's first mark, 68 mph, holds with a margin of 3.14 mph over the slowest of seeds 0-3
+    # (2.07 over the slowest of 0-7), more than the 2.03 mph the same seed has scored apart on
+    # two machines (69.2 and 67.17, issue 13); 71 is within 0.14 mph of seeds 0-3 and fails for
+    # three of seeds 0-7, so q8's second point is checked for consistency with the score only.
     assert questions["q7"]["points"] == 4, questions["q7"]
     q8 = questions["q8"]
     scores = [float(m) for c in q8["public"] if not c["passed"]
