@@ -35,6 +35,7 @@ from coursekit.driving.agents import (
     train_reinforce,
 )
 from coursekit.driving.agents.cloning import Demonstrations
+from coursekit.driving.agents.reinforce import MIN_ADVANTAGE_SCALE
 from coursekit.driving.sim import DrivingSim
 
 
@@ -94,16 +95,19 @@ def test_rewards_to_go_and_the_reinforce_loss():
     r = torch.tensor([[1.0, 0.0], [1.0, 2.0], [1.0, 0.0]])
     g = rewards_to_go(r, 0.5)
     assert torch.allclose(g, torch.tensor([[1.75, 1.0], [1.5, 2.0], [1.0, 0.0]]))
-    log_prob = torch.zeros(3, 2, requires_grad=True)
     mask = torch.tensor([[1, 1], [1, 1], [1, 0]])
-    loss = reinforce_loss(log_prob, r, mask, 0.5)  # the reward-to-go g of the masked rewards
-    loss.backward()
-    # advantages: G minus the per-step mean over driving cars, / their RMS; step 2 has one
-    # car, so its advantage is 0; the masked car gets no gradient
+    # advantages: G minus the per-step mean over driving cars; step 2 has one car, so its
+    # advantage is 0; the masked car gets no gradient
     adv = torch.tensor([[0.375, -0.375], [-0.25, 0.25], [0.0, 0.0]])
-    adv = adv / (adv.pow(2).sum() / 5).sqrt()
-    assert torch.allclose(log_prob.grad, -adv / 5, atol=1e-6)
-    assert log_prob.grad[2, 1] == 0
+    rms = (adv.pow(2).sum() / 5).sqrt()  # over the 5 driving steps
+    # divided by max(RMS, MIN_ADVANTAGE_SCALE): by 5 for these rewards, by their RMS (29)
+    # for 100 times larger ones
+    for scale, divisor in ((1.0, MIN_ADVANTAGE_SCALE), (100.0, 100 * rms)):
+        log_prob = torch.zeros(3, 2, requires_grad=True)
+        reinforce_loss(log_prob, scale * r, mask, 0.5).backward()
+        assert torch.allclose(log_prob.grad, -(scale * adv / divisor) / 5, atol=1e-6)
+        assert log_prob.grad[2, 1] == 0
+    assert 100 * rms > MIN_ADVANTAGE_SCALE > rms  # (the two cases take the two branches)
 
 
 def test_the_update_functions_step_the_trained_net_only_from_zero_gradients():

@@ -82,7 +82,7 @@ def reinforce_loss(log_prob, rewards, mask, gamma):
     b = torch.stack([(g[t] * m[t]).sum() / max(1.0, float(m[t].sum())) for t in range(T)])
     adv = (g - b[:, None]) * m
     n = max(1.0, float(m.sum()))
-    adv = adv / (torch.sqrt((adv * adv).sum() / n) + 1e-8)
+    adv = adv / max(5.0, float(torch.sqrt((adv * adv).sum() / n)))
     return -(log_prob.double() * adv.float().double() * m).sum() / n
 
 

@@ -447,12 +447,14 @@ def _reinforce_mistake(mistake: str):
     """The REINFORCE loss with one typical ``mistake`` (never the right answer)."""
     import torch
 
-    from coursekit.driving.agents.reinforce import rewards_to_go
+    from coursekit.driving.agents.reinforce import MIN_ADVANTAGE_SCALE, rewards_to_go
 
-    baseline, normalise, to_go, masked = (
-        mistake != m for m in ("no baseline", "not normalised", "whole return", "unmasked"))
+    baseline, to_go, masked = (mistake != m for m in ("no baseline", "whole return", "unmasked"))
+    # How the advantages are scaled: by max(RMS, the floor), the right way, or a wrong one.
+    scale = {"not normalised": "none", "no floor": "rms", "floor only": "floor"}.get(mistake,
+                                                                                  "max")
     sign = -1.0 if mistake == "reversed sign" else 1.0
-    assert not (all((baseline, normalise, to_go, masked)) and sign == 1.0), mistake
+    assert not (all((baseline, to_go, masked)) and scale == "max" and sign == 1.0), mistake
 
     def loss(log_prob, rewards, mask, gamma):
         m = mask.float() if masked else torch.ones_like(log_prob)
@@ -462,8 +464,9 @@ def _reinforce_mistake(mistake: str):
                    if baseline else 0)
         adv = adv * m
         n = m.sum().clamp(min=1)
-        if normalise:
-            adv = adv / ((adv.pow(2).sum() / n).sqrt() + 1e-8)
+        rms = (adv.pow(2).sum() / n).sqrt()
+        adv = adv / {"none": 1.0, "rms": rms + 1e-8, "floor": MIN_ADVANTAGE_SCALE,
+                     "max": rms.clamp(min=MIN_ADVANTAGE_SCALE)}[scale]
         return -sign * (log_prob * adv * m).sum() / n
     return loss
 
@@ -497,18 +500,25 @@ diagnose(_q5, _variants(_reinforce_mistake, {
                     "reward-to-go G_t, the rewards from step t on",
     "no baseline": "no baseline: subtract b_t, the mean of G_t over the cars still driving "
                    "at step t",
-    "not normalised": "the advantages are not divided by their root mean square",
+    "not normalised": "the advantages are not divided by max(their root mean square, 5)",
+    "no floor": "the advantages are divided by their root mean square also where it is below "
+                "5: divide by max(root mean square, 5), so that cars differing by less than "
+                "5 m give small updates",
+    "floor only": "the advantages are divided by 5 also where their root mean square is "
+                  "larger: divide by max(root mean square, 5)",
     "unmasked": "the steps after a car left the road count: use the mask (in the returns, "
                 "the baseline, the normalisation and the mean)",
 }), _judge_reinforce)
 
 
-def reinforce_problem(rng, steps: int, cars: int, gamma=None, all_driving=False):
-    """A q5 case's arguments: log-probabilities, rewards, a mask of cars that stop driving
-    at random steps (at least one step each; or all driving to the end), gamma."""
+def reinforce_problem(rng, steps: int, cars: int, gamma=None, all_driving=False,
+                      max_reward=0.5):
+    """A q5 case's arguments: log-probabilities, rewards (uniform up to ``max_reward``), a
+    mask of cars that stop driving at random steps (at least one step each; or all driving
+    to the end), gamma."""
     ends = np.full(cars, steps) if all_driving else rng.integers(1, steps + 1, cars)
     mask = np.arange(steps)[:, None] < ends[None, :]
-    rewards = np.where(mask, rng.uniform(0, 0.5, (steps, cars)), 0.0)
+    rewards = np.where(mask, rng.uniform(0, max_reward, (steps, cars)), 0.0)
     return (rng.normal(-1, 0.5, (steps, cars)), rewards, mask,
             float(rng.uniform(0.8, 0.99) if gamma is None else gamma))
 
@@ -524,6 +534,9 @@ def _():
              description="3 cars driving all 4 steps, gamma = 1"),
         Case(*reinforce_problem(rng, 20, 8), description="8 cars, 20 steps, cars leaving the "
              "road at random steps"),
+        Case(*reinforce_problem(rng, 20, 8, max_reward=20.0),
+             description="8 cars, 20 steps, rewards up to 20: the advantages' root mean square "
+                         "is above 5"),
     ]
 
 

@@ -10,11 +10,20 @@ stay in [-1, 1]), and drives tanh(mu(s)) once trained (the "gaussian" head of
 2. the **reward-to-go** of each step, G_t = sum_k gamma^k r_{t+k} (Sutton & Barto
    eq. 13.8: an action only answers for the rewards after it);
 3. a **baseline** b_t, the mean reward-to-go over the cars still driving at step t,
-   subtracted (S&B sec. 13.4: unbiased, less variance), and the advantages normalised;
+   subtracted (S&B sec. 13.4: unbiased, less variance), and the advantages divided by their
+   root mean square, or by ``MIN_ADVANTAGE_SCALE`` when that is larger (see below);
 4. the loss ``-mean(log pi(z_t | s_t) * (G_t - b_t))`` (:func:`reinforce_loss`), one Adam
    step with the gradient norm **clipped** to ``max_grad_norm``.
 
 Observations: ``{"mode": "state"}`` by default (see :mod:`.dqn`). Reward: progress in m.
+
+Why the floor of step 3: dividing by the advantages' root mean square makes every update the
+same size, however much the cars differ. Once every car drives the whole horizon (about
+100 m) they differ by a few decimetres, mostly which track each car drew, and that noise,
+scaled up to full-size Adam steps, makes the policy drift: from the camera, seed 2 drove two
+laps of every held-out track after 40 updates and none after 130, with sigma at its floor
+and no way back (``benchmarks/results_driving_agents.md``). With the floor, differences
+smaller than a few metres give small updates.
 """
 
 from __future__ import annotations
@@ -36,7 +45,12 @@ from coursekit.driving.agents.networks import make_net
 from coursekit.driving.sim import DrivingSim
 from coursekit.driving.tracks import training_tracks
 
-__all__ = ["gaussian_log_prob", "reinforce_loss", "rewards_to_go", "train_reinforce"]
+__all__ = ["MIN_ADVANTAGE_SCALE", "gaussian_log_prob", "reinforce_loss", "rewards_to_go",
+           "train_reinforce"]
+
+#: The advantages are divided by their root mean square, or by this (m of reward-to-go) when
+#: that is larger: the module docstring says why.
+MIN_ADVANTAGE_SCALE = 5.0
 
 
 def rewards_to_go(rewards: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -61,15 +75,16 @@ def reinforce_loss(log_prob, rewards, mask, gamma: float) -> torch.Tensor:
     True where car n was still driving at step t (its rewards and log-probabilities after
     that do not count). The reward-to-go G of the masked rewards; the baseline b_t, the mean
     of G_t over the cars driving at step t; the advantages A = (G - b) on the driving steps,
-    divided by their root mean square sqrt(sum A^2 / number of driving steps) (+ 1e-8); the
-    loss -sum(log_prob * A) / number of driving steps (A carries no gradient)."""
+    divided by max(sqrt(sum A^2 / number of driving steps), MIN_ADVANTAGE_SCALE); the loss
+    -sum(log_prob * A) / number of driving steps (A carries no gradient)."""
     mask = mask.float()
     returns = rewards_to_go(rewards * mask, gamma)
     count = mask.sum(dim=1, keepdim=True).clamp(min=1)
     baseline = (returns * mask).sum(dim=1, keepdim=True) / count
     advantage = (returns - baseline) * mask
     steps = mask.sum().clamp(min=1)
-    advantage = advantage / ((advantage.pow(2).sum() / steps).sqrt() + 1e-8)
+    rms = (advantage.pow(2).sum() / steps).sqrt()
+    advantage = advantage / rms.clamp(min=MIN_ADVANTAGE_SCALE)
     return -(log_prob * advantage.detach() * mask).sum() / steps
 
 
