@@ -132,8 +132,9 @@ def test_solution_gets_its_marks_and_blank_lab_zero(tmp_path):
     # 70.07 and 70.78 (fast evaluation, 500 x 2000; benchmarks/results_deeptraffic_train.md).
     # q8's first mark, 68 mph, holds with a margin of 3.14 mph over the slowest of seeds 0-3
     # (2.07 over the slowest of 0-7), more than the 2.03 mph the same seed has scored apart on
-    # two machines (69.2 and 67.17, issue 13); 71 is within 0.14 mph of seeds 0-3 and fails for
-    # three of seeds 0-7, so q8's second point is checked for consistency with the score only.
+    # two machines (69.2 and 67.17, issue 13). The slowest of seeds 0-3 clears 71 by only 0.14
+    # mph and three of seeds 0-7 miss it, so q8's second point is checked for consistency with
+    # the score only.
     assert questions["q7"]["points"] == 4, questions["q7"]
     q8 = questions["q8"]
     scores = [float(m) for c in q8["public"] if not c["passed"]

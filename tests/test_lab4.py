@@ -69,7 +69,7 @@ def dqn_update(q_net, target_net, optimiser, batch, gamma):
     return loss.item()
 
 
-def reinforce_loss(log_prob, rewards, mask, gamma):
+def reinforce_loss(log_prob, rewards, mask, gamma, scale=lambda rms: max(5.0, rms)):
     T, N = rewards.shape
     m = mask.double()
     g = [[0.0] * N for _ in range(T)]
@@ -82,7 +82,7 @@ def reinforce_loss(log_prob, rewards, mask, gamma):
     b = torch.stack([(g[t] * m[t]).sum() / max(1.0, float(m[t].sum())) for t in range(T)])
     adv = (g - b[:, None]) * m
     n = max(1.0, float(m.sum()))
-    adv = adv / max(5.0, float(torch.sqrt((adv * adv).sum() / n)))
+    adv = adv / scale(float(torch.sqrt((adv * adv).sum() / n)))
     return -(log_prob.double() * adv.float().double() * m).sum() / n
 
 
@@ -161,7 +161,20 @@ MORE_WRONG = [("q4", _no_target_network, "target_net",
               ("q5", lambda lp, r, m, g: -reinforce_loss(lp, r, m, g),
                "the sign is reversed: REINFORCE's loss is minus the return-weighted "
                "log-probability",
-               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0"])]
+               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0"]),
+              # the floor missing (caught where the RMS is below 5), or the RMS (caught above)
+              ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g, scale=lambda x: x + 1e-8),
+               "even when it is below 5",
+               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0",
+                "8 cars, 20 steps, rewards up to 20: the advantages' root mean square is above 5",
+                "large rewards, up to 50 a step: the advantages' root mean square above 5"]),
+              ("q5", lambda lp, r, m, g: reinforce_loss(lp, r, m, g, scale=lambda x: 5.0),
+               "divided by 5 even when",
+               ["one car, 2 steps: G = [1.5, 1], baseline = G (one car), advantages 0, loss 0",
+                "3 cars driving all 4 steps, gamma = 1",
+                "8 cars, 20 steps, cars leaving the road at random steps",
+                "cars leaving the road at random steps", "cars leaving the road at random steps",
+                "every car driving to the end"])]
 
 
 @pytest.mark.parametrize("qid", sorted(ANSWERS))

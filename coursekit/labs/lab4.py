@@ -451,7 +451,7 @@ def _reinforce_mistake(mistake: str):
 
     baseline, to_go, masked = (mistake != m for m in ("no baseline", "whole return", "unmasked"))
     # How the advantages are scaled: by max(RMS, the floor), the right way, or a wrong one.
-    scale = {"not normalised": "none", "no floor": "rms", "floor only": "floor"}.get(mistake,
+    scale = {"not scaled": "none", "no floor": "rms", "floor only": "floor"}.get(mistake,
                                                                                   "max")
     sign = -1.0 if mistake == "reversed sign" else 1.0
     assert not (all((baseline, to_go, masked)) and scale == "max" and sign == 1.0), mistake
@@ -477,7 +477,8 @@ def _reinforce_reference(log_prob, rewards, mask, gamma):
     return reinforce_loss(log_prob, rewards, mask, gamma)
 
 
-_q5 = lab.question("q5", name="reinforce_loss", points=2, forbid=FORBID, atol=1e-5,
+# (atol 1e-6: with the floor, small rewards give gradients of about 1e-3)
+_q5 = lab.question("q5", name="reinforce_loss", points=2, forbid=FORBID, atol=1e-6,
                    title="The REINFORCE loss with reward-to-go and a baseline",
                    harness=run_reinforce_case)(_reinforce_reference)
 
@@ -485,10 +486,10 @@ _q5 = lab.question("q5", name="reinforce_loss", points=2, forbid=FORBID, atol=1e
 def _judge_reinforce(case, expected, got):
     if not isinstance(got, (tuple, list)) or len(got) != 2:
         return "expected the loss and its gradient"
-    message = compare(expected[0], got[0], 1e-5)
+    message = compare(expected[0], got[0], 1e-6)
     if message:
         return f"the loss: {message}"
-    message = compare(expected[1], got[1], 1e-5)
+    message = compare(expected[1], got[1], 1e-6)
     return f"the gradient with respect to log_prob: {message}" if message else None
 
 
@@ -500,14 +501,14 @@ diagnose(_q5, _variants(_reinforce_mistake, {
                     "reward-to-go G_t, the rewards from step t on",
     "no baseline": "no baseline: subtract b_t, the mean of G_t over the cars still driving "
                    "at step t",
-    "not normalised": "the advantages are not divided by max(their root mean square, 5)",
-    "no floor": "the advantages are divided by their root mean square also where it is below "
-                "5: divide by max(root mean square, 5), so that cars differing by less than "
-                "5 m give small updates",
-    "floor only": "the advantages are divided by 5 also where their root mean square is "
+    "not scaled": "the advantages are not divided by max(root mean square, 5)",
+    "no floor": "the advantages are divided by their root mean square even when it is below "
+                "5: divide by max(root mean square, 5), so that small differences between the "
+                "cars give small updates",
+    "floor only": "the advantages are divided by 5 even when their root mean square is "
                   "larger: divide by max(root mean square, 5)",
     "unmasked": "the steps after a car left the road count: use the mask (in the returns, "
-                "the baseline, the normalisation and the mean)",
+                "the baseline, the root mean square and the mean)",
 }), _judge_reinforce)
 
 

@@ -19,11 +19,14 @@ Observations: ``{"mode": "state"}`` by default (see :mod:`.dqn`). Reward: progre
 
 Why the floor of step 3: dividing by the advantages' root mean square makes every update the
 same size, however much the cars differ. Once every car drives the whole horizon (about
-100 m) they differ by a few decimetres, mostly which track each car drew, and that noise,
-scaled up to full-size Adam steps, makes the policy drift: from the camera, seed 2 drove two
-laps of every held-out track after 40 updates and none after 130, with sigma at its floor
-and no way back (``benchmarks/results_driving_agents.md``). With the floor, differences
-smaller than a few metres give small updates.
+100 m) the advantages' RMS is about a metre or less, mostly which track each car drew, and
+that noise, scaled up to full-size Adam steps, makes the policy drift: from the camera,
+seed 2 drove the whole horizon on the training tracks from update 40 on, fell off the road
+at update 125 and never came back, with sigma at its floor (0 of 8 held-out tracks at the
+end). With the floor, small differences between the cars give small updates. Why 5: the RMS
+is 3-10 while the cars are still learning to stay on the road, so 5 leaves those updates
+about as they were; a floor of 2 was not enough on seed 0 (7 of 8 held-out tracks;
+``benchmarks/results_driving_agents.md``).
 """
 
 from __future__ import annotations
