@@ -21,10 +21,11 @@ from __future__ import annotations
 
 import contextlib
 import re
+import time
 from collections.abc import Iterator
 from concurrent.futures import Executor
 
-__all__ = ["ALLOWED_FAILURES", "cluster_executor", "parse_scheduler"]
+__all__ = ["ALLOWED_FAILURES", "cluster_executor", "parse_scheduler", "stop_local_cluster"]
 
 # Worker deaths a task may cause before Dask gives up on it (Dask's own default is 3).
 ALLOWED_FAILURES = 2
@@ -83,4 +84,22 @@ def cluster_executor(scheduler: str, *, retries: int = 0) -> Iterator[Executor]:
         finally:
             client.close()
             if cluster is not None:
-                cluster.close()
+                stop_local_cluster(cluster)
+
+
+def stop_local_cluster(cluster, pause: float = 1.0) -> None:
+    """Stop a ``LocalCluster`` once its results are in.
+
+    A task that killed its worker leaves the worker's nanny starting a new process; stopping
+    the cluster just then fails inside dask (the nanny joins the process before it has
+    started: ``AssertionError: can only join a started process``), which would turn a batch
+    whose results are all written into a traceback. So the cluster is closed once more after
+    a pause, and a second failure is let go: the worker processes are daemonic, none outlives
+    this process.
+    """
+    try:
+        cluster.close()
+    except AssertionError:
+        time.sleep(pause)
+        with contextlib.suppress(Exception):
+            cluster.close()

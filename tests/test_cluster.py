@@ -19,7 +19,7 @@ pytest.importorskip("distributed")
 
 from distributed import Client, LocalCluster
 
-from coursekit.cluster import cluster_executor, parse_scheduler
+from coursekit.cluster import cluster_executor, parse_scheduler, stop_local_cluster
 from coursekit.deeptraffic import Agent, default_config
 from coursekit.deeptraffic.brain import build_network
 from coursekit.deeptraffic.leaderboard import leaderboard
@@ -168,6 +168,29 @@ def test_a_task_that_keeps_killing_workers_fails_with_its_reason():
         with pytest.raises(Exception, match="died") as failure:
             future.result(timeout=120)
     assert type(failure.value).__name__ == "KilledWorker"
+
+
+def test_stopping_a_local_cluster_mid_restart_is_not_the_batch_s_error():
+    # dask's nanny, stopped while it restarts a killed worker, fails to join the new process
+    # (once, in a full suite run: "can only join a started process"); the results are in
+    class Restarting:
+        calls = 0
+
+        def close(self):
+            self.calls += 1
+            if self.calls == 1:
+                raise AssertionError("can only join a started process")
+
+    cluster = Restarting()
+    stop_local_cluster(cluster, pause=0)
+    assert cluster.calls == 2
+
+    class Broken:
+        def close(self):
+            raise RuntimeError("something else")
+
+    with pytest.raises(RuntimeError):  # any other failure is still reported
+        stop_local_cluster(Broken(), pause=0)
 
 
 def test_a_worker_with_another_version_of_the_lab_says_so(tmp_path):
