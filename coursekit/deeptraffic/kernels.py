@@ -110,6 +110,8 @@ class RoadMaps:
         road_cols = slice(pc, pc + LANES)
         self._template = np.full((H, W), OFF_MAP, dtype=np.int8)
         self._template[pr:pr + PATCHES, road_cols] = EMPTY
+        # The cells from (row 0, lane 0) to (row 69, lane 6), flat: all a stamp ever writes.
+        self.road_template = self._template.reshape(-1)[pr * W + pc:(pr + PATCHES - 1) * W + pc + LANES].copy()
         # The top-cells map of _stamp_tops starts EMPTY also in the 3 rows above the road: a
         # car whose top is there still covers the road's first rows.
         self._top_template = np.full((H, W), OFF_MAP, dtype=np.int8)

@@ -39,11 +39,12 @@ decision frames, and repeated ``a += 0.02`` in float64 (which can end slightly a
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 
 import numpy as np
 
-from coursekit.deeptraffic import rng
+from coursekit.deeptraffic import compiled, rng
 from coursekit.deeptraffic.config import (
     EGO_BLOCK_PATCH,
     EGO_GAS,
@@ -71,11 +72,34 @@ from coursekit.deeptraffic.kernels import (
     RoadMaps,
 )
 
-__all__ = ["EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation", "check_actions"]
+__all__ = ["ENGINES", "EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation",
+           "check_actions", "default_engine"]
+
+# "numpy": steps 1-4 of a frame as whole-array numpy calls (kernels.py); "compiled": the same
+# rules as one compiled loop per road (compiled.py, needs numba: coursekit[fast]).
+ENGINES = ("numpy", "compiled")
 
 
 # Up to this many lane-change requests are checked car by car in Python, more in numpy.
 FEW_REQUESTS = 48
+
+
+def default_engine() -> str:
+    """The engine a new ``Simulation`` uses: "compiled" when numba is installed, else "numpy"
+    (both give the same numbers bit for bit); the environment variable
+    ``COURSEKIT_DEEPTRAFFIC_ENGINE`` (numpy or compiled) chooses one."""
+    chosen = os.environ.get("COURSEKIT_DEEPTRAFFIC_ENGINE", "")
+    if chosen:
+        return _check_engine(chosen, "COURSEKIT_DEEPTRAFFIC_ENGINE")
+    return "compiled" if compiled.AVAILABLE else "numpy"
+
+
+def _check_engine(engine, what="engine") -> str:
+    if engine not in ENGINES:
+        raise ValueError(f"{what} must be one of {', '.join(ENGINES)}, got {engine!r}")
+    if engine == "compiled" and not compiled.AVAILABLE:
+        raise ValueError(f"{what} 'compiled' needs numba: pip install 'coursekit[fast]'")
+    return engine
 
 
 def _seed_states(seeds) -> np.ndarray:
@@ -101,10 +125,12 @@ class Simulation:
     ``occupancy_map()`` its values. Call ``reset`` before the first frame.
 
     ``track_passed`` counts the cars the ego passed (display only, costs a little per frame).
+    ``engine`` (one of ``ENGINES``; default ``default_engine()``) says how steps 1-4 of a frame
+    are computed; every engine gives the same numbers.
     """
 
     def __init__(self, n_roads: int = 1, config: DeepTrafficConfig | None = None,
-                 track_passed: bool = False):
+                 track_passed: bool = False, engine: str | None = None):
         if isinstance(n_roads, bool) or not isinstance(n_roads, (int, np.integer)) or n_roads < 1:
             raise ValueError(f"n_roads must be a positive integer, got {n_roads!r}")
         self.config = config = config if config is not None else DeepTrafficConfig()
@@ -116,7 +142,9 @@ class Simulation:
         self.red = np.arange(N_CARS) < self.n_red
         self.white_cars = np.arange(self.n_red, N_CARS)
         self._roads = np.arange(R)
+        self.engine = default_engine() if engine is None else _check_engine(engine)
         self.map = RoadMaps(R, config)
+        self._map_base = self.map.base.astype(np.int64)  # (for the compiled engine)
         self._lane_change_draws = LaneChangeDraws(R, len(self.white_cars))
         # Scratch arrays, reused every frame (allocating them costs as much as filling them).
         self._scratch = np.empty((R, N_CARS))
@@ -245,6 +273,38 @@ class Simulation:
         act on the ego's decision frames)."""
         if not self._ready:
             raise RuntimeError("call reset() before the first frame")
+        if self.engine == "compiled":
+            self._drive_compiled()
+        else:
+            self._drive_numpy()
+        # 5. Extra red car i decides on frames with G mod 30 == 3*i.
+        phase = self.frames_done % FRAMES_PER_DECISION
+        if policy is not None and phase and phase % 3 == 0 and phase // 3 < self.n_red:
+            car = phase // 3
+            inputs = self.learning_inputs(car)
+            self.apply_actions(car, check_actions(policy(inputs), self.n_roads))
+        # 7. The reward's speed sums (step 6, the ego's second stamp, is done where the map is
+        # read afterwards: in ego_decision_inputs).
+        self.speed_sums += self.speed[:, :self.n_red]
+
+    def _drive_compiled(self) -> None:
+        """Steps 1-4 and ``speed = c*a`` in one compiled loop per road (``compiled.drive``)."""
+        for name in ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll"):
+            array = getattr(self, name)  # (someone may have replaced one with a view)
+            if not array.flags.c_contiguous:
+                setattr(self, name, np.ascontiguousarray(array))
+        status = compiled.drive(self.x, self.y, self.lane, self.tx, self.a, self.c, self.speed,
+                                self.v, self.scroll, self.passed, self.map.codes.reshape(-1),
+                                self.map.values, self._map_base, self.map.width,
+                                self.map.road_template, self.n_red, self._changing,
+                                self.track_passed)
+        if status == compiled.NAN_POSITION:
+            raise FloatingPointError(NAN_POSITION_ERROR)
+        self._changing = bool(status)
+        self._map_ready = True
+
+    def _drive_numpy(self) -> None:
+        """Steps 1-4 and ``speed = c*a`` as whole-array numpy calls (``kernels.py``)."""
         # 2. Move: y -= c*a - scroll. ``speed`` is c*a as it stands (kept from the previous
         # frame), and it is also the value each car's stamp holds this frame.
         self._move()
@@ -268,15 +328,6 @@ class Simulation:
         self.map.safety_factors(safety_cells, self.a, self.c)
         self._random_lane_changes()
         np.multiply(self.c, self.a, out=self.speed)
-        # 5. Extra red car i decides on frames with G mod 30 == 3*i.
-        phase = self.frames_done % FRAMES_PER_DECISION
-        if policy is not None and phase and phase % 3 == 0 and phase // 3 < self.n_red:
-            car = phase // 3
-            inputs = self.learning_inputs(car)
-            self.apply_actions(car, check_actions(policy(inputs), self.n_roads))
-        # 7. The reward's speed sums (step 6, the ego's second stamp, is done where the map is
-        # read afterwards: in ego_decision_inputs).
-        self.speed_sums += self.speed[:, :self.n_red]
 
     def _move(self) -> None:
         """Step 2's move, ``y -= c*a - scroll``, and the count of cars passed (display)."""

@@ -1,0 +1,252 @@
+"""The frame's steps 1-4 compiled with numba, when it is installed: ``Simulation``'s fast engine.
+
+``Simulation.drive`` runs the game's frame on many roads at once. In numpy (``kernels.py``)
+that frame is about a hundred whole-array calls whose cost is per element and per call; here
+the same rules are one loop per road, car by car, in the order ``exact.py`` states them,
+compiled by numba (``pip install 'coursekit[fast]'``) to machine code. It gives the same
+numbers bit for bit (``tests/test_deeptraffic_sim.py`` compares both engines after every
+frame): every formula is written as in ``exact.py`` and ``sim.py``, operation for operation,
+in IEEE double precision; numba's ``error_model="numpy"`` makes a division by zero inf or NaN,
+as in numpy and the original, where Python would raise; and numba, like C compilers by
+default, neither reorders float arithmetic nor fuses a multiply and an add unless told to
+(``fastmath``, not used here).
+
+The map is ``kernels.RoadMaps``'s: int8 codes per cell (a car's index, ``EMPTY``, ``OFF_MAP``)
+and each code's value per road; this module writes and reads it exactly as the numpy kernels
+do, so the steps after ``drive`` (the ego's second stamp, the learning inputs, the actions)
+read the same map whichever engine drove.
+
+Compiling takes a few seconds; numba caches the machine code next to this file (or in its
+user-wide cache when the package folder is read-only), so it is paid once per installation.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+
+from coursekit.deeptraffic import rng
+from coursekit.deeptraffic.config import (
+    EGO_Y,
+    LANE_CHANGE_STATE,
+    LANES,
+    LATERAL_STEP,
+    ROW_MARGIN,
+    N_CARS,
+    PATCHES,
+    SAFETY_CAP,
+    SAFETY_DX,
+    SAFETY_DY,
+    SAMPLE_DX,
+    SAMPLE_DY,
+    SPAWN_BOTTOM,
+    SPAWN_TOP,
+)
+
+__all__ = ["AVAILABLE", "NAN_POSITION", "drive"]
+
+# numba is imported, and the loop compiled (or loaded from numba's cache), at the first call of
+# ``drive``: importing it costs about half a second, which a program that never drives many
+# roads (a grader's child process, say) should not pay.
+AVAILABLE = importlib.util.find_spec("numba") is not None
+NAN_POSITION = -1  # drive's status when a car's y became NaN (nothing after the move is done)
+
+_EMPTY, _SLOT = -1, 2  # kernels.EMPTY, and the offset of code k's value in RoadMaps.values
+_MULTIPLIER, _MODULUS = rng.MULTIPLIER, rng.MODULUS
+_SAMPLE_DY = np.array(SAMPLE_DY)
+_SAFETY_DY, _SAFETY_CAP = np.array(SAFETY_DY), np.array(SAFETY_CAP)
+_DX0, _DX1 = SAMPLE_DX
+
+
+def _step(state: int) -> int:
+    """One Park-Miller step, ``16807*state mod (2**31 - 1)``, by folding: for the product
+    x < 2**46, x mod (2**31 - 1) is (x mod 2**31) + (x div 2**31), less the modulus once if
+    it reaches it (a division would cost about 40 cycles, and the draws of a road are one
+    chain)."""
+    x = state * _MULTIPLIER
+    x = (x & _MODULUS) + (x >> 31)
+    return x - _MODULUS if x >= _MODULUS else x
+
+
+def _minimum(p: float, q: float) -> float:
+    """numpy's ``minimum`` of two floats: a NaN if either is one, else ``p if p < q else q``
+    (on a tie of 0.0 and -0.0 it keeps q, as numpy does)."""
+    if p != p or q != q:  # noqa: PLR0124 (NaN)
+        return math.nan
+    return p if p < q else q
+
+
+def _stamp_by_formulas(codes, b, W, car, x, y):
+    """Car ``car``'s stamp by the original's formulas: its code at x + 0, 10 and y + 0, 5, ...,
+    30 (floored, on the road only)."""
+    col0, col1 = math.floor((x + _DX0) / 20), math.floor((x + _DX1) / 20)
+    for k in range(_SAMPLE_DY.size):
+        row = math.floor((y + _SAMPLE_DY[k]) / 10)
+        if 0 <= row < PATCHES:
+            codes[b + row * W + col0] = car
+            codes[b + row * W + col1] = car
+
+
+def _safety(codes, values_r, cells, W, a):
+    """The safety system for one car: ``c = min(2, 0.5*(d-1), v/a)`` over the cells d = 1..4
+    ahead holding a car (v < 100), as numpy's minimum of the four bounds (a NaN spreads).
+    ``cells[d - 1]``: the flat index of cell d."""
+    c = 2.0
+    for d in range(4):
+        value = values_r[codes[cells[d]] + _SLOT]
+        bound = _minimum(value / a, _SAFETY_CAP[d]) if value < 100.0 else 2.0
+        c = bound if d == 0 else _minimum(c, bound)
+    return c
+
+
+def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base, width,
+          road_template, n_red, sliding, track_passed):
+    """Steps 1-4 of a frame and ``speed = c*a`` on every road (``Simulation.drive``'s rules).
+
+    Shapes: x, y, tx, a, c, speed (R, 20) float64; lane (R, 20) int64; v (R,) int64, the
+    roads' ``v`` streams; scroll (R, 1); passed (R,) int64; codes the flat int8 map of
+    ``RoadMaps``, values (R, 23) float64; base (R,) int64, the flat index of each road's cell
+    (row 0, lane 0); width, the map's row length; road_template, the codes of an empty road
+    from cell (row 0, lane 0) to (row 69, lane 6); sliding, whether a car may be between lanes
+    (else the slide is skipped); track_passed, whether to count the cars the ego passed. All
+    arrays C-contiguous, updated in place. Returns 1 if a car is between lanes after the
+    frame, 0 if none is, ``NAN_POSITION`` if a y became NaN.
+
+    Shortcuts, each the same numbers as the formulas (the reasons are ``exact.py``'s and
+    ``kernels.py``'s): a car at x == tx (on its lane) has all its columns there; a car whose
+    y/10 is not within ``ROW_MARGIN`` of a whole number covers the 4 rows from floor(y/10), and
+    its safety cells are the 4 rows above; a car in those 4 cells covers the first or the last
+    of them; a draw below ``LANE_CHANGE_STATE`` triggers no lane change. (Each saves divisions:
+    a frame of 500 roads would make about 170,000 of them by the formulas.)
+    """
+    R = x.shape[0]
+    W = width
+    top_cells = np.empty(N_CARS, dtype=np.int64)
+    cells = np.empty(4, dtype=np.int64)
+    # 2. Move (y -= c*a - scroll) and slide toward the target lane, on every road first: a
+    # NaN stops the frame here, as in numpy's engine.
+    changing = False
+    for r in range(R):
+        e = scroll[r, 0]
+        for i in range(N_CARS):
+            before = y[r, i] >= EGO_Y
+            y[r, i] -= speed[r, i] - e
+            if track_passed and i > 0:
+                now = y[r, i] >= EGO_Y
+                passed[r] += (now and not before) - (before and not now)
+            if sliding and x[r, i] != tx[r, i]:
+                d = tx[r, i] - x[r, i]
+                if abs(d) < LATERAL_STEP:
+                    x[r, i] = tx[r, i]
+                else:
+                    x[r, i] += math.copysign(LATERAL_STEP, d)
+                    changing = True
+            if y[r, i] != y[r, i]:  # noqa: PLR0124 (NaN)
+                return NAN_POSITION
+    span = road_template.size
+    for r in range(R):
+        b = base[r]
+        state = v[r]
+        values_r = values[r]
+        # Re-spawn the cars that left the map, in car order (lane, then a white car's gas).
+        for i in range(N_CARS):
+            if not -68.0 <= y[r, i] <= 768.0:
+                state = _step(state)
+                new_lane = math.floor(7 * ((state - 1) / (_MODULUS - 1)))
+                lane[r, i] = new_lane
+                tx[r, i] = 20.0 * new_lane + 4
+                x[r, i] = tx[r, i]
+                if i >= n_red:
+                    state = _step(state)
+                    a[r, i] = 1 + 0.7 * (0.5 * ((state - 1) / (_MODULUS - 1)))
+                y[r, i] = SPAWN_BOTTOM if y[r, i] < -68.0 else SPAWN_TOP
+        # 1.-2. Clear the road and stamp every car in order (a later car's code overwrites an
+        # earlier one's), on the road only. top_cells[i]: car i's top cell in its safety
+        # column, or -1 when its safety cells must come from the formulas.
+        road = codes[b:b + span]
+        for k in range(span):
+            road[k] = road_template[k]
+        xr, yr, lr, txr, ar, cr, spr = x[r], y[r], lane[r], tx[r], a[r], c[r], speed[r]
+        for i in range(N_CARS):
+            xi, yi = xr[i], yr[i]
+            values_r[i + _SLOT] = spr[i]
+            q = yi / 10
+            row0 = math.floor(q)
+            if not (xi == txr[i] and ROW_MARGIN <= q - row0 <= 1 - ROW_MARGIN):
+                _stamp_by_formulas(codes, b, W, i, xi, yi)
+                top_cells[i] = -1
+                continue
+            k = b + row0 * W + lr[i]
+            top_cells[i] = k
+            if 0 <= row0 <= PATCHES - 4:
+                codes[k] = codes[k + W] = codes[k + 2 * W] = codes[k + 3 * W] = i
+            else:
+                for row in range(max(row0, 0), min(row0 + 4, PATCHES)):
+                    codes[k + (row - row0) * W] = i
+        # 3. Scroll.
+        scroll[r, 0] = 1.5 - (yr[0] - EGO_Y)
+        # 4. Safety system.
+        for i in range(N_CARS):
+            k = top_cells[i]
+            if k >= 0 and codes[k - W] == _EMPTY and codes[k - 4 * W] == _EMPTY:
+                ci = 2.0
+            else:
+                if k >= 0:  # the 4 rows above the top, in its lane
+                    for d in range(4):
+                        cells[d] = k - (d + 1) * W
+                else:  # column (x + 7.5)/20, rows (y - 10*d)/10, floored
+                    col = b + math.floor((xr[i] + SAFETY_DX) / 20)
+                    for d in range(4):
+                        cells[d] = col + W * math.floor((yr[i] - _SAFETY_DY[d]) / 10)
+                ci = _safety(codes, values_r, cells, W, ar[i])
+            cr[i] = ci
+            spr[i] = ci * ar[i]  # (the lane changes below change neither c nor a)
+        # Then each white car in order draws U from v; if U > 0.99 + 0.004*c it draws U' and
+        # tries a lane change, left if U' > 0.5: allowed when it is on its lane and every cell
+        # of column (x + 7.5)/20 + s at rows y/10 + f, f = -3a, -3a + 1, ... while f < 4, is
+        # empty (a lane change reads only the map, so checking it at once is the same).
+        for i in range(n_red, N_CARS):
+            state = _step(state)
+            if state > LANE_CHANGE_STATE and (state - 1) / (_MODULUS - 1) > 0.99 + 0.004 * cr[i]:
+                state = _step(state)
+                s = -1 if (state - 1) / (_MODULUS - 1) > 0.5 else 1
+                if abs(xr[i] - (20 * lr[i] + 4)) < 0.5:
+                    col = b + math.floor((xr[i] + SAFETY_DX) / 20 + s)
+                    z, f = yr[i] / 10, -3 * ar[i]
+                    free = True
+                    while f < 4:
+                        if codes[col + W * math.floor(z + f)] != _EMPTY:
+                            free = False
+                            break
+                        f += 1
+                    if free:
+                        lr[i] += s
+                        txr[i] = 20.0 * lr[i] + 4
+                        changing = True
+        v[r] = state
+    return 1 if changing else 0
+
+
+def _compile():
+    """Compile ``_drive_loop`` with numba. Its helpers are compiled first and take the place of
+    their Python versions in this module, where the loop finds them (inlined into it)."""
+    import numba
+
+    for name in ("_step", "_minimum", "_stamp_by_formulas", "_safety"):
+        globals()[name] = numba.njit(inline="always", error_model="numpy", cache=True)(
+            globals()[name])
+    return numba.njit(error_model="numpy", cache=True, nogil=True)(_drive_loop)
+
+
+_compiled = None
+
+
+def drive(*args):
+    """Steps 1-4 and ``speed = c*a`` on every road (the arguments and result of
+    ``_drive_loop``), compiled at the first call."""
+    global _compiled
+    if _compiled is None:
+        _compiled = _compile()
+    return _compiled(*args)
