@@ -21,6 +21,8 @@ dependencies:
   - scikit-learn>=1.1.3
   # coursekit[cluster] (measured: tests/test_cluster.py passes with 2024.1.0, see pyproject.toml)
   - distributed>=2024.1.0
+  # coursekit[fast] (measured with numba 0.68.1, see pyproject.toml)
+  - numba>=0.68
   # coursekit[course]
   - jupyterlab>=4.0
   - ipywidgets>=8.0

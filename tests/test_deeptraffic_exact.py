@@ -27,7 +27,7 @@ from coursekit.deeptraffic import (
 )
 from coursekit.deeptraffic.evaluate import _PYTHON_CHAINS, loaded_game_v_state
 from coursekit.deeptraffic.exact import ExactRoad
-from coursekit.deeptraffic.sim import Simulation
+from coursekit.deeptraffic.sim import ENGINES, Simulation
 
 FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
 POLICIES = {"a0_other0.json": 0, "a2_other0.json": 2, "a3_other0.json": 3}
@@ -161,10 +161,11 @@ def _input_policy(inputs):
     DeepTrafficConfig(other_agents=3, lanes_side=2, patches_ahead=5, patches_behind=4),
     DeepTrafficConfig(lanes_side=0, patches_ahead=1),
 ], ids=["default", "other-agents", "narrow"])
-def test_python_engine_equals_simulation_frame_by_frame(config):
+@pytest.mark.parametrize("engine", ENGINES)  # Simulation's numpy and compiled engines
+def test_python_engine_equals_simulation_frame_by_frame(config, engine):
     for seed in (1, 2):
         draws = np.random.default_rng(seed).random(40)
-        sim = Simulation(1, config)
+        sim = Simulation(1, config, engine=engine)
         sim.reset([seed], draws[None])
         road = ExactRoad(config)
         road.reset(seed, draws)

@@ -1,4 +1,5 @@
-"""The DeepTraffic game's rules: safety system, lane changes, learning input, seeding, errors."""
+"""The DeepTraffic game's rules: safety system, lane changes, learning input, seeding, errors;
+and the two engines of ``Simulation.drive`` (numpy, compiled) against each other."""
 
 import json
 from pathlib import Path
@@ -7,8 +8,9 @@ import numpy as np
 import pytest
 
 from coursekit.course import trained_net
-from coursekit.deeptraffic import DeepTrafficConfig, Simulation, evaluate, from_convnetjs
-from coursekit.deeptraffic.config import PATCHES
+from coursekit.deeptraffic import DeepTrafficConfig, Simulation, compiled, evaluate, from_convnetjs
+from coursekit.deeptraffic import sim as sim_module
+from coursekit.deeptraffic.config import NAN_POSITION_ERROR, PATCHES
 from coursekit.deeptraffic.decisions import DecisionSim
 from coursekit.deeptraffic.kernels import EMPTY, FEW_ROADS
 
@@ -16,8 +18,14 @@ FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
 NO_ACTION = lambda inputs: np.zeros(len(inputs), dtype=int)
 
 
-def fresh(n_roads=1, seed=0, **config):
-    sim = Simulation(n_roads, DeepTrafficConfig(**config))
+@pytest.fixture(params=sim_module.ENGINES)
+def engine(request):
+    """Each engine of ``Simulation.drive`` in turn (the game's rules hold in both)."""
+    return request.param
+
+
+def fresh(n_roads=1, seed=0, engine=None, **config):
+    sim = Simulation(n_roads, DeepTrafficConfig(**config), engine=engine)
     sim.reset(np.arange(1, n_roads + 1), np.random.default_rng(seed).random((n_roads, 40)))
     return sim
 
@@ -29,14 +37,14 @@ def clear_road(sim):
     sim.lane[:, 1:] = 0
 
 
-def test_settled_cars_never_run_into_each_other_in_the_middle_of_the_road():
+def test_settled_cars_never_run_into_each_other_in_the_middle_of_the_road(engine):
     # The safety system stops a car one patch behind another and never lets it drive faster
     # than a car within 4 patches (at the speed that car had this frame: a car braking in a
     # chain can lose a few px), so cars settled in one lane never run into each other by more
     # than a patch. (The original does let cars overlap where it does not look: re-spawned cars
     # are placed without a check, and the safety system reads nothing above the top of the
     # map; such overlaps start at the map's edges, so we look at rows 5..60 only.)
-    sim = fresh(40)
+    sim = fresh(40, engine=engine)
     # Placement can put a car right ahead of the ego, overlapping it (the ego's spawn block
     # starts at its own top patch): overlaps present at the start are carried on.
     before = ((np.abs(sim.x[:, :, None] - sim.x[:, None, :]) < 20)
@@ -64,8 +72,8 @@ def test_settled_cars_never_run_into_each_other_in_the_middle_of_the_road():
     assert new_overlaps <= 1e-5 * checked, (new_overlaps, checked)
 
 
-def test_safety_system_stops_one_patch_behind_and_follows_within_four():
-    sim = fresh()
+def test_safety_system_stops_one_patch_behind_and_follows_within_four(engine):
+    sim = fresh(engine=engine)
     clear_road(sim)
     sim.x[0, 5] = sim.tx[0, 5] = 64.0
     sim.lane[0, 5] = 3
@@ -87,8 +95,8 @@ def test_safety_system_stops_one_patch_behind_and_follows_within_four():
     assert sim.c[0, 0] * sim.a[0, 0] == pytest.approx(2.0 * sim.a[0, 5])
 
 
-def test_lane_change_takes_30_frames_and_is_refused_when_blocked():
-    sim = fresh()
+def test_lane_change_takes_30_frames_and_is_refused_when_blocked(engine):
+    sim = fresh(engine=engine)
     clear_road(sim)
     sim.frame(NO_ACTION)
     sim.try_lane_change(np.array([0]), np.array([0]), -1)  # ego, left, free road
@@ -115,8 +123,8 @@ def test_lane_change_takes_30_frames_and_is_refused_when_blocked():
     assert sim.lane[0, 0] == 0
 
 
-def test_lane_change_is_refused_while_between_lanes():
-    sim = fresh()
+def test_lane_change_is_refused_while_between_lanes(engine):
+    sim = fresh(engine=engine)
     clear_road(sim)
     sim.frame(NO_ACTION)
     sim.try_lane_change(np.array([0]), np.array([0]), 1)
@@ -125,10 +133,10 @@ def test_lane_change_is_refused_while_between_lanes():
     assert sim.lane[0, 0] == 4
 
 
-def test_learning_input_layout_and_scaling():
+def test_learning_input_layout_and_scaling(engine):
     # lanes_side 1, patches_ahead 10, patches_behind 2: 3 x 12 values, row-major from the
     # farthest patch ahead; empty 1.0, a car's speed / 100, off the road 0.
-    sim = fresh(lanes_side=1, patches_ahead=10, patches_behind=2)
+    sim = fresh(lanes_side=1, patches_ahead=10, patches_behind=2, engine=engine)
     clear_road(sim)
     sim.frame(NO_ACTION)
     sim.x[0, 0] = sim.tx[0, 0] = 4.0  # the ego in lane 0: lane offset -1 is off the road
@@ -154,8 +162,8 @@ def test_learning_input_layout_and_scaling():
     assert (grid[:10, 1] == 1.0).all()
 
 
-def test_same_seed_same_trajectory_and_independent_of_batch_size():
-    a, b = fresh(3, seed=4), fresh(3, seed=4)
+def test_same_seed_same_trajectory_and_independent_of_batch_size(engine):
+    a, b = fresh(3, seed=4, engine=engine), fresh(3, seed=4, engine=engine)
     rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
     for _ in range(300):
         a.frame(lambda x: rng_a.integers(0, 5, len(x)))
@@ -163,9 +171,9 @@ def test_same_seed_same_trajectory_and_independent_of_batch_size():
     assert np.array_equal(a.y, b.y) and np.array_equal(a.a, b.a)
     # A road's trajectory does not depend on the other roads simulated with it.
     draws = np.random.default_rng(4).random((3, 40))
-    alone = Simulation(1)
+    alone = Simulation(1, engine=engine)
     alone.reset([2], draws[1:2])
-    together = Simulation(3)
+    together = Simulation(3, engine=engine)
     together.reset([1, 2, 3], draws)
     for _ in range(600):
         alone.frame(lambda x: np.full(len(x), 3))
@@ -173,8 +181,8 @@ def test_same_seed_same_trajectory_and_independent_of_batch_size():
     assert np.array_equal(alone.y[0], together.y[1]) and alone.v[0] == together.v[1]
 
 
-def test_stamps_of_overlapping_cars_keep_the_later_car():
-    sim = fresh()
+def test_stamps_of_overlapping_cars_keep_the_later_car(engine):
+    sim = fresh(engine=engine)
     clear_road(sim)
     for car in (4, 11):  # two cars on top of each other in lane 2
         sim.x[0, car] = sim.tx[0, car] = 44.0
@@ -290,7 +298,7 @@ def test_fast_stamping_equals_the_originals_sample_by_sample_stamps(n_roads):
     # cells and a running maximum) must build the same map as _stamp_samples (the original's
     # 7 x 2 samples per car), frame after frame.
     assert (n_roads < FEW_ROADS) == (n_roads == 3)
-    fast, general = fresh(n_roads, seed=3), fresh(n_roads, seed=3)
+    fast, general = fresh(n_roads, seed=3, engine="numpy"), fresh(n_roads, seed=3, engine="numpy")
     general.map.general_stamps = True
     for _ in in_lockstep(fast, general, frames=800):
         assert np.array_equal(fast.map.codes, general.map.codes)
@@ -301,7 +309,7 @@ def test_many_road_stamps_by_lane_equal_the_column_formulas():
     # On many roads a car at x == tx is stamped in its lane's column without the column
     # formulas (RoadMaps._stamp_tops); stamping every car by the formulas (no lane given) must
     # give the same maps and safety factors, frame after frame, cars changing lanes included.
-    by_lane, by_formula = fresh(30, seed=3), fresh(30, seed=3)
+    by_lane, by_formula = fresh(30, seed=3, engine="numpy"), fresh(30, seed=3, engine="numpy")
     stamp = by_formula.map.stamp
     by_formula.map.stamp = lambda x, y, speed, lane=None, tx=None: stamp(x, y, speed)
     changing = 0
@@ -339,11 +347,9 @@ def test_a_lane_change_of_two_lanes_is_refused():
 def test_lane_change_requests_car_by_car_and_in_numpy_agree(monkeypatch):
     """``try_lane_change`` checks up to FEW_REQUESTS requests car by car in Python and more with
     numpy: both ways give the same lanes, frame after frame (a random policy asks for many)."""
-    from coursekit.deeptraffic import sim as sim_module
-
     def run(few_requests):
         monkeypatch.setattr(sim_module, "FEW_REQUESTS", few_requests)
-        sim = fresh(40, seed=3, other_agents=4)
+        sim = fresh(40, seed=3, engine="numpy", other_agents=4)
         rng = np.random.default_rng(0)
         lanes = []
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -356,3 +362,97 @@ def test_lane_change_requests_car_by_car_and_in_numpy_agree(monkeypatch):
     (python_lanes, python_x), (numpy_lanes, numpy_x) = run(10**9), run(0)
     assert (python_lanes == numpy_lanes).all() and (python_x == numpy_x).all()
     assert (np.diff(python_lanes, axis=0) != 0).sum() > 100  # many changes were started
+
+
+# -- The two engines of Simulation.drive ---------------------------------------------------------
+
+STATE = ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll", "speed_sums", "score_sum",
+         "passed")
+
+
+def assert_same_state(sim_a, sim_b, where):
+    """Every state array and the map equal byte for byte (so a -0.0 or a NaN counts too)."""
+    for name in STATE:
+        a, b = getattr(sim_a, name), getattr(sim_b, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), (where, name)
+    assert sim_a.map.codes.tobytes() == sim_b.map.codes.tobytes(), (where, "map codes")
+    assert sim_a.map.values.tobytes() == sim_b.map.values.tobytes(), (where, "map values")
+
+
+def test_the_compiled_engine_is_installed_where_the_suite_runs():
+    # The suite installs coursekit[dev], which brings numba (coursekit[fast]); without it the
+    # tests below would test one engine against itself.
+    assert compiled.AVAILABLE, "numba is not installed: pip install 'coursekit[fast]'"
+    assert sim_module.default_engine() in ("compiled", "numpy")
+
+
+@pytest.mark.parametrize("n_roads, config", [
+    (1, {}), (3, {"other_agents": 3, "lanes_side": 2, "patches_ahead": 5, "patches_behind": 4}),
+    (40, {}), (40, {"other_agents": 9, "lanes_side": 3, "patches_ahead": 30,
+                    "patches_behind": 10}),
+    (300, {"other_agents": 1}),
+], ids=["1-road", "3-roads-agents", "40-roads", "40-roads-widest", "300-roads"])
+def test_the_engines_give_the_same_game_bit_for_bit(n_roads, config):
+    # Random actions (lane changes, gas up and down to 0, at which the safety system divides
+    # by zero) and the count of passed cars; every state array, the map and the learning
+    # inputs after every frame.
+    frames = 1500 if n_roads < 300 else 300
+    sims = [fresh(n_roads, seed=7, engine=e, **config) for e in ("numpy", "compiled")]
+    for sim in sims:
+        sim.track_passed = True
+    for frame in in_lockstep(*sims, frames=frames):
+        assert_same_state(*sims, frame)
+        if frame % 7 == 0:
+            for car in range(sims[0].n_red):
+                assert np.array_equal(sims[0].learning_inputs(car), sims[1].learning_inputs(car),
+                                      equal_nan=True), (frame, car)
+    changing = sims[0].x != sims[0].tx
+    assert sims[0].passed.any() and sims[0].lane.std() > 0, "the game was not exercised"
+    assert changing.any() or n_roads == 1
+
+
+def test_the_engines_agree_on_views_and_replaced_arrays():
+    # Someone may set a state array to a view or another array: both engines read it as it is.
+    sims = [fresh(30, seed=2, engine=e) for e in ("numpy", "compiled")]
+    for sim in sims:
+        sim.frame(NO_ACTION)
+        sim.c = np.asfortranarray(sim.c)  # not C-contiguous
+        sim.a = sim.a.copy()
+        sim.a[:, 0] = 1.3
+    for frame in in_lockstep(*sims, frames=200):
+        assert_same_state(*sims, frame)
+
+
+def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan():
+    # The ego's gas at exactly 0 behind a stopped car: its safety factor is 0/0 = NaN, and
+    # in the next frame its position.
+    sims = [fresh(engine=e) for e in ("numpy", "compiled")]
+    for sim in sims:
+        clear_road(sim)
+        sim.frame(NO_ACTION)
+        sim.x[0, 5] = sim.tx[0, 5] = 64.0
+        sim.lane[0, 5], sim.y[0, 5] = 3, sim.y[0, 0] - 25  # 2 patches ahead, same lane
+        sim.speed[0, 5] = 0.0  # stopped (the value its stamp holds this frame)
+        sim.a[0, 0] = 0.0
+        with np.errstate(invalid="ignore"):
+            sim.frame(NO_ACTION)
+            assert np.isnan(sim.c[0, 0])
+            with pytest.raises(FloatingPointError, match="position became NaN"):
+                sim.frame(NO_ACTION)
+    assert NAN_POSITION_ERROR.startswith("a car's position became NaN")
+    assert_same_state(*sims, "after the error")
+
+
+def test_choosing_an_engine(monkeypatch):
+    with pytest.raises(ValueError, match="engine must be one of numpy, compiled, got 'gpu'"):
+        Simulation(2, engine="gpu")
+    monkeypatch.setenv("COURSEKIT_DEEPTRAFFIC_ENGINE", "numpy")
+    assert Simulation(2).engine == "numpy"
+    monkeypatch.setenv("COURSEKIT_DEEPTRAFFIC_ENGINE", "fastest")
+    with pytest.raises(ValueError, match="COURSEKIT_DEEPTRAFFIC_ENGINE must be one of"):
+        Simulation(2)
+    monkeypatch.delenv("COURSEKIT_DEEPTRAFFIC_ENGINE")
+    monkeypatch.setattr(compiled, "AVAILABLE", False)  # as without numba
+    assert Simulation(2).engine == "numpy"
+    with pytest.raises(ValueError, match=r"needs numba: pip install 'coursekit\[fast\]'"):
+        Simulation(2, engine="compiled")

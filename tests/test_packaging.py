@@ -77,9 +77,12 @@ def test_the_library_is_light_and_the_extras_exist():
     extras = PROJECT["optional-dependencies"]
     assert {"jupyterlab", "nbval"} <= {_split(r)[0] for r in extras["course"]}
     assert "stable-baselines3" in {_split(r)[0] for r in extras["sb3"]}
-    # make test installs [dev], which must bring everything the suite runs (SB3 included)
-    assert any(r.replace(" ", "") in ("coursekit[course,sb3]", "coursekit[sb3,course]")
-               for r in extras["dev"])
+    assert "numba" in {_split(r)[0] for r in extras["fast"]}
+    # make test installs [dev], which must bring everything the suite runs (SB3 and the
+    # compiled engine included)
+    brought = {name for r in extras["dev"] if r.startswith("coursekit[")
+               for name in r.replace(" ", "")[len("coursekit["):-1].split(",")}
+    assert {"course", "sb3", "fast"} <= brought, extras["dev"]
     assert re.search(r"-e '\.\[dev[],]", (ROOT / "Makefile").read_text())
 
 

@@ -71,10 +71,12 @@ def _step(state: int) -> int:
 
 
 def _minimum(p: float, q: float) -> float:
-    """numpy's ``minimum`` of two floats: a NaN if either is one, else ``p if p < q else q``
-    (on a tie of 0.0 and -0.0 it keeps q, as numpy does)."""
-    if p != p or q != q:  # noqa: PLR0124 (NaN)
-        return math.nan
+    """numpy's ``minimum`` of two floats: the NaN if one is (p's if both), else
+    ``p if p < q else q`` (on a tie of 0.0 and -0.0 it keeps q, as numpy does)."""
+    if p != p:  # noqa: PLR0124 (NaN)
+        return p
+    if q != q:  # noqa: PLR0124
+        return q
     return p if p < q else q
 
 
@@ -126,8 +128,8 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
     top_cells = np.empty(N_CARS, dtype=np.int64)
     cells = np.empty(4, dtype=np.int64)
     # 2. Move (y -= c*a - scroll) and slide toward the target lane, on every road first: a
-    # NaN stops the frame here, as in numpy's engine.
-    changing = False
+    # NaN stops the frame after this, as in numpy's engine.
+    changing = nan = False
     for r in range(R):
         e = scroll[r, 0]
         for i in range(N_CARS):
@@ -143,8 +145,9 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
                 else:
                     x[r, i] += math.copysign(LATERAL_STEP, d)
                     changing = True
-            if y[r, i] != y[r, i]:  # noqa: PLR0124 (NaN)
-                return NAN_POSITION
+            nan |= y[r, i] != y[r, i]  # noqa: PLR0124 (NaN)
+    if nan:
+        return NAN_POSITION
     span = road_template.size
     for r in range(R):
         b = base[r]
