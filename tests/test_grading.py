@@ -1342,6 +1342,28 @@ def test_a_large_honest_net_travels_once_and_whole():
         assert np.array_equal(back.net.state_dict()[key].numpy(), value.numpy())
 
 
+def test_submissions_and_net_judges_drive_deeptraffic_on_numpy(monkeypatch):
+    """The sandbox and the net judge's child use numpy's engine (no LLVM under their memory
+    limits, no compiling per submission); its numbers are the compiled engine's."""
+    from coursekit.grading import nets, sandbox
+
+    assert sandbox._environment("/tmp")["COURSEKIT_DEEPTRAFFIC_ENGINE"] == "numpy"
+    seen = {}
+
+    class Child:
+        returncode = 0
+
+        def __init__(self, cmd, **kwargs):
+            seen.update(kwargs["env"])
+
+        def communicate(self, data=None, timeout=None):
+            return b'{}', b''
+
+    monkeypatch.setattr(nets.subprocess, "Popen", Child)
+    nets.judge_nets("lab3", [], GradeOptions(), timeout=10)
+    assert seen["COURSEKIT_DEEPTRAFFIC_ENGINE"] == "numpy" and seen["PATH"] == os.environ["PATH"]
+
+
 def test_load_policy_reads_data_only_and_save_is_atomic(tmp_path):
     import pickle
 

@@ -14,11 +14,13 @@ answer travels once, however many cases judge it.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import subprocess
 import sys
 
 from coursekit.checking import Outcome
+from coursekit.grading.sandbox import DEEPTRAFFIC_ENGINE
 
 __all__ = ["NET_MARKERS", "judge_nets", "needs_child"]
 
@@ -48,6 +50,7 @@ def judge_nets(lab_path: str, jobs, options, timeout: float) -> dict[int, Outcom
     cmd = [sys.executable, "-m", "coursekit.grading.nets"]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, start_new_session=True,
+                            env=os.environ | DEEPTRAFFIC_ENGINE,
                             preexec_fn=_limits(options.memory, int(timeout) + 1))
     try:
         stdout, stderr = proc.communicate(request, timeout=timeout)

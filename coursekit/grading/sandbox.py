@@ -159,9 +159,16 @@ def sandbox_available() -> str | None:
     return None
 
 
+# Submissions drive DeepTraffic on numpy's engine: the same numbers as the compiled one, and no
+# LLVM in the sandbox (numba could not use its cache from the read-only package folder there,
+# so each submission would compile the loop, seconds and about 300 MB of address space of its
+# memory limit). Judging a net does the same (grading.nets).
+DEEPTRAFFIC_ENGINE = {"COURSEKIT_DEEPTRAFFIC_ENGINE": "numpy"}
+
+
 def _environment(home: str) -> dict:
     threads = "1"
-    return {
+    return DEEPTRAFFIC_ENGINE | {
         "PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "HOME": home,
         "MPLBACKEND": "Agg", "MPLCONFIGDIR": f"{home}/mpl", "IPYTHONDIR": f"{home}/ipython",
         "JUPYTER_RUNTIME_DIR": f"{home}/jupyter", "JUPYTER_PLATFORM_DIRS": "1",
