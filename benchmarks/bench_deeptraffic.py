@@ -6,16 +6,21 @@ Run from the repository root::
     .venv/bin/python benchmarks/bench_deeptraffic.py --quick    # small sizes, a smoke test
     .venv/bin/python benchmarks/bench_deeptraffic.py --baseline DIR  # also time an older copy
 
-``--baseline DIR`` times the speed part a second time, in a subprocess that imports the
-``coursekit`` package found in DIR (for instance a copy of the code before an optimisation),
-and prints both and their ratios: on a shared, noisy machine ratios measured in one run say more
-than absolute times. ``--repeat N`` measures both N times, alternating, and keeps each one's
-best (the load changes from minute to minute; alternating exposes both copies to it alike).
+The speed part is measured for each of ``Simulation``'s engines (numpy's, and the compiled
+one when numba is installed: ``coursekit[fast]``), each in a subprocess of its own.
+``--baseline DIR`` times it once more, in a subprocess that imports the ``coursekit`` package
+found in DIR (for instance a copy of the code before an optimisation), and prints the ratios:
+on a shared, noisy machine ratios measured in one run say more than absolute times.
+``--repeat N`` measures every copy and engine N times, alternating, and keeps each one's best
+(the load changes from minute to minute; alternating exposes them to it alike).
 
 What it measures
 ----------------
 * Frames per second of ``Simulation.frame`` (constant policy "no action") for 1, 64 and 500
   roads: road-frames/s = roads x frames / s. CPU time (``time.process_time``) and wall time.
+  The first frame of a process is timed apart ("first frame"): for the compiled engine it
+  includes importing numba and loading the compiled loop from numba's cache (or compiling it,
+  the first time after an install); the figures after it do not.
 * The full 500 x 2000 evaluation of a constant policy (action 0) in fast mode and in exact
   mode, and of the course's default network (``trained_net_default.json``, 30 inputs, fc 10,
   relu, fc 5) in fast mode. The original JavaScript takes about 245 s for the 500 x 2000
@@ -24,9 +29,10 @@ What it measures
   "x orig" is 245 s over the CPU time.
 * Exact check: the 500 run scores of the three fixture policies (0, 2, 3; three chains
   advancing together) against the original's, and the fast-mode scores against the original's.
-  Exact mode runs a few chains on the plain-Python engine (``exact.py``); ``--numpy-chains``
-  runs the check on numpy's ``Simulation`` instead (one road per chain, what ``evaluate_many``
-  uses for many policies), so that both engines can be checked on all 1500 runs.
+  Exact mode runs a few chains on the plain-Python engine (``exact.py``); ``--simulation-chains``
+  runs the check on ``Simulation`` instead (one road per chain, what ``evaluate_many`` uses for
+  many policies; its engine is chosen by ``COURSEKIT_DEEPTRAFFIC_ENGINE``, by default the
+  compiled one when numba is installed), so that every engine can be checked on all 1500 runs.
 
 ``main(argv)`` returns 0 when every exact check passed, 1 otherwise (speed targets are
 reported, not enforced: they depend on the machine and its load).
@@ -51,6 +57,12 @@ except ImportError:  # run from a checkout without an installed package
 
 from coursekit.course import trained_net
 from coursekit.deeptraffic import Simulation, evaluate, evaluate_many
+
+try:
+    from coursekit.deeptraffic import compiled
+    from coursekit.deeptraffic.sim import ENGINES
+except ImportError:  # an older copy (--baseline) with numpy's engine only
+    compiled, ENGINES = None, ("numpy",)
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures" / "deeptraffic"
@@ -82,10 +94,19 @@ def timed(fn):
     return result, time.process_time() - cpu, time.perf_counter() - wall
 
 
+def first_frame() -> tuple[float, float]:
+    """CPU and wall seconds of a process's first ``Simulation`` frame (for the compiled engine:
+    numba's import and the loop's loading or compiling)."""
+    sim = Simulation(1)
+    sim.reset([1], np.random.default_rng(0).random((1, 40)))
+    _, cpu, wall = timed(lambda: sim.frame(no_action))
+    return cpu, wall
+
+
 def speeds(quick: bool) -> dict:
     """The speed measurements (CPU seconds and road-frames/s of this process's coursekit)."""
     runs, frames = (10, 300) if quick else (500, 2000)
-    out = {}
+    out = {"engine": getattr(Simulation(1), "engine", "numpy"), "first frame": first_frame()}
     for n_roads in (1, 64, 500):
         n_frames = (50 if quick else 1000) if n_roads > 1 else (200 if quick else 5000)
         out[f"fps {n_roads}"] = frames_per_second(n_roads, n_frames)
@@ -99,24 +120,34 @@ def speeds(quick: bool) -> dict:
     return out
 
 
-def baseline_speeds(directory: str, quick: bool) -> dict:
-    """``speeds`` of the coursekit package in ``directory``, measured in a subprocess."""
-    env = dict(os.environ, PYTHONPATH=str(Path(directory).resolve()))
+def subprocess_speeds(quick: bool, engine: str, directory: str | None = None) -> dict:
+    """``speeds`` of ``engine``, measured in a subprocess, of the coursekit package in
+    ``directory`` (default: this one)."""
+    env = dict(os.environ, COURSEKIT_DEEPTRAFFIC_ENGINE=engine)
+    if directory is not None:
+        env["PYTHONPATH"] = str(Path(directory).resolve())
+    cwd = directory or ROOT
     args = [sys.executable, str(Path(__file__).resolve()), "--speeds-json"] + (["--quick"] if quick else [])
-    code = ("import sys, coursekit; print(coursekit.__file__, file=sys.stderr)")
-    where = subprocess.run([sys.executable, "-c", code], env=env, cwd=directory,
-                           capture_output=True, text=True, check=True).stderr.strip()
-    print(f"baseline: {where}")
-    done = subprocess.run(args, env=env, cwd=directory, capture_output=True, text=True,
-                          check=True)
+    done = subprocess.run(args, env=env, cwd=cwd, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def where_is_coursekit(directory: str) -> str:
+    env = dict(os.environ, PYTHONPATH=str(Path(directory).resolve()))
+    code = "import sys, coursekit; print(coursekit.__file__, file=sys.stderr)"
+    return subprocess.run([sys.executable, "-c", code], env=env, cwd=directory,
+                          capture_output=True, text=True, check=True).stderr.strip()
 
 
 def best_of(measurements: list[dict]) -> dict:
     """Per measurement, the best of several: the highest frame rate, the least CPU time."""
     out = {}
     for key in measurements[0]:
-        if key.startswith("fps"):
+        if key == "engine":
+            out[key] = measurements[0][key]
+        elif key == "first frame":
+            out[key] = min((m[key] for m in measurements), key=lambda v: v[0])
+        elif key.startswith("fps"):
             out[key] = max((m[key] for m in measurements), key=lambda v: v[0])
         else:
             out[key] = min((m[key] for m in measurements), key=lambda v: v[2])
@@ -130,8 +161,8 @@ def main(argv=None) -> int:
                         help="also time the coursekit package in DIR (before/after)")
     parser.add_argument("--repeat", type=int, default=1, metavar="N",
                         help="with --baseline: measure both N times, alternating; keep the best")
-    parser.add_argument("--numpy-chains", action="store_true",
-                        help="run the exact check on numpy's Simulation (the many-policy engine)")
+    parser.add_argument("--simulation-chains", action="store_true",
+                        help="run the exact check on Simulation (the many-policy engine)")
     parser.add_argument("--speeds-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     quick = args.quick
@@ -143,48 +174,62 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"DeepTraffic benchmark ({'quick' if quick else 'full'}), {os.cpu_count()} cores, "
           f"load average {load:.1f}")
-    before, now = [], []
-    for _ in range(max(1, args.repeat) if args.baseline else 1):
-        if args.baseline:
-            before.append(baseline_speeds(args.baseline, quick))
-        now.append(speeds(quick))
+    engines = [e for e in ENGINES if e == "numpy" or compiled.AVAILABLE]
+    if "compiled" not in engines:
+        print("(numba is not installed: the compiled engine is not measured; "
+              "pip install 'coursekit[fast]')")
+    before, now = [], {e: [] for e in engines}
+    if args.baseline:
+        print(f"baseline: {where_is_coursekit(args.baseline)}")
+    for _ in range(max(1, args.repeat)):
+        if args.baseline:  # (the copy before issue 16's work has numpy's engine only)
+            before.append(subprocess_speeds(quick, "numpy", args.baseline))
+        for e in engines:
+            now[e].append(subprocess_speeds(quick, e))
     before = best_of(before) if before else None
-    now = best_of(now)
-    if args.repeat > 1 and args.baseline:
+    now = {e: best_of(m) for e, m in now.items()}
+    if args.repeat > 1:
         print(f"(best of {args.repeat} alternating measurements of each)")
+    columns = ([("before", before)] if before else []) + [(e, now[e]) for e in engines]
 
-    print("\nSimulation.frame, constant policy")
-    print(f"{'roads':>6} {'road-frames/s (cpu)':>20} {'(wall)':>10}"
-          + (f" {'before (cpu)':>13} {'speed-up':>9}" if before else ""))
+    print("\nSimulation.frame, constant policy: road-frames/s (cpu), and the speed-up against "
+          + ("the baseline" if before else "numpy's engine"))
+    reference = before or now["numpy"]
+    print(f"{'roads':>6}" + "".join(f" {name:>12}" for name, _ in columns)
+          + "".join(f" {name + ' x':>11}" for name, _ in columns if _ is not reference))
     for n_roads in (1, 64, 500):
-        cpu_rate, wall_rate = now[f"fps {n_roads}"]
-        line = f"{n_roads:>6} {cpu_rate:>20,.0f} {wall_rate:>10,.0f}"
-        if before:
-            old = before[f"fps {n_roads}"][0]
-            line += f" {old:>13,.0f} {cpu_rate / old:>8.2f}x"
-        print(line)
+        rates = [m[f"fps {n_roads}"][0] for _, m in columns]
+        ref = reference[f"fps {n_roads}"][0]
+        print(f"{n_roads:>6}" + "".join(f" {r:>12,.0f}" for r in rates)
+              + "".join(f" {m[f'fps {n_roads}'][0] / ref:>10.2f}x" for _, m in columns
+                        if m is not reference))
+    print("first frame of a process (cpu s, wall s): "
+          + ", ".join(f"{name} {m['first frame'][0]:.2f}, {m['first frame'][1]:.2f}"
+                      for name, m in columns))
 
     print(f"\nEvaluation {runs} runs x {frames} frames "
-          f"(original: about {ORIGINAL_SECONDS:.0f} s for 500 x 2000)")
-    print(f"{'what':<34} {'score':>6} {'mean':>7} {'cpu s':>7} {'wall s':>7} {'target':>8} "
-          f"{'x orig':>7}" + (f" {'before':>7} {'x orig':>7} {'speed-up':>9}" if before else ""))
+          f"(original: about {ORIGINAL_SECONDS:.0f} s for 500 x 2000); cpu s and x the original")
+    print(f"{'what':<24} {'score':>6} {'target':>8}"
+          + "".join(f" {name:>9} {'x orig':>7}" for name, _ in columns)
+          + "".join(f" {name + ' x':>11}" for name, _ in columns if _ is not reference))
     for what, target in (("fast, constant 0", FAST_TARGET), ("fast, default network", FAST_TARGET),
                          ("exact, constant 0", EXACT_TARGET)):
-        score, mean, cpu, wall = now[what]
-        line = (f"{what:<34} {score:>6.2f} {mean:>7.3f} {cpu:>7.2f} {wall:>7.2f} "
-                f"{f'< {target:.2f}':>8} {ORIGINAL_SECONDS / cpu * runs * frames / 1e6:>6.0f}x")
-        if before:
-            old_score, _, old_cpu, _ = before[what]
-            line += (f" {old_cpu:>7.2f} {ORIGINAL_SECONDS / old_cpu * runs * frames / 1e6:>6.0f}x"
-                     f" {old_cpu / cpu:>8.2f}x")
-            if old_score != score:
-                line += "  SCORE CHANGED"
-                ok = False
+        score = columns[-1][1][what][0]
+        line = f"{what:<24} {score:>6.2f} {f'< {target:.2f}':>8}"
+        for _, m in columns:
+            cpu = m[what][2]
+            line += f" {cpu:>9.2f} {ORIGINAL_SECONDS / cpu * runs * frames / 1e6:>6.0f}x"
+        line += "".join(f" {reference[what][2] / m[what][2]:>10.2f}x" for _, m in columns
+                        if m is not reference)
+        if any(m[what][:2] != columns[-1][1][what][:2] for _, m in columns):
+            line += "  SCORE CHANGED"
+            ok = False
         print(line)
 
-    engine = "numpy Simulation" if args.numpy_chains else "plain-Python engine"
+    engine = (f"Simulation, {Simulation(1).engine} engine" if args.simulation_chains
+              else "plain-Python engine")
     print(f"\nExact check against the original (three chains together, {engine})")
-    if args.numpy_chains:
+    if args.simulation_chains:
         import coursekit.deeptraffic.evaluate as evaluate_module
         evaluate_module._PYTHON_CHAINS = 0
     results, cpu, wall = timed(lambda: evaluate_many(list(POLICIES.values()), runs=runs,
