@@ -126,6 +126,7 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
     R = x.shape[0]
     W = width
     top_cells = np.empty(N_CARS, dtype=np.int64)
+    tops, fracs = np.empty(N_CARS, dtype=np.int64), np.empty(N_CARS)
     cells = np.empty(4, dtype=np.int64)
     # 2. Move (y -= c*a - scroll) and slide toward the target lane, on every road first: a
     # NaN stops the frame after this, as in numpy's engine.
@@ -172,12 +173,18 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
         for k in range(span):
             road[k] = road_template[k]
         xr, yr, lr, txr, ar, cr, spr = x[r], y[r], lane[r], tx[r], a[r], c[r], speed[r]
+        # (first the divisions of all 20 cars, in a loop without branches that the processor
+        # runs several at a time)
+        for i in range(N_CARS):
+            values_r[i + _SLOT] = spr[i]
+            q = yr[i] / 10
+            top = math.floor(q)
+            tops[i] = top
+            fracs[i] = q - top
         for i in range(N_CARS):
             xi, yi = xr[i], yr[i]
-            values_r[i + _SLOT] = spr[i]
-            q = yi / 10
-            row0 = math.floor(q)
-            if not (xi == txr[i] and ROW_MARGIN <= q - row0 <= 1 - ROW_MARGIN):
+            row0, frac = tops[i], fracs[i]
+            if not (xi == txr[i] and ROW_MARGIN <= frac <= 1 - ROW_MARGIN):
                 _stamp_by_formulas(codes, b, W, i, xi, yi)
                 top_cells[i] = -1
                 continue
