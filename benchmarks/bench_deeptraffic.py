@@ -29,10 +29,10 @@ What it measures
   "x orig" is 245 s over the CPU time.
 * Exact check: the 500 run scores of the three fixture policies (0, 2, 3; three chains
   advancing together) against the original's, and the fast-mode scores against the original's.
-  Exact mode runs a few chains on the plain-Python engine (``exact.py``); ``--simulation-chains``
-  runs the check on ``Simulation`` instead (one road per chain, what ``evaluate_many`` uses for
-  many policies; its engine is chosen by ``COURSEKIT_DEEPTRAFFIC_ENGINE``, by default the
-  compiled one when numba is installed), so that every engine can be checked on all 1500 runs.
+  Exact mode runs its chains on ``Simulation`` (one road per chain) when the compiled engine
+  is there, else a few chains on the plain-Python engine (``exact.py``); ``--simulation-chains``
+  runs them on ``Simulation`` in any case. With ``COURSEKIT_DEEPTRAFFIC_ENGINE`` (numpy or
+  compiled) every engine can be checked on all 1500 runs.
 
 ``main(argv)`` returns 0 when every exact check passed, 1 otherwise (speed targets are
 reported, not enforced: they depend on the machine and its load).
@@ -41,6 +41,7 @@ reported, not enforced: they depend on the machine and its load).
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import subprocess
@@ -226,11 +227,13 @@ def main(argv=None) -> int:
             ok = False
         print(line)
 
-    engine = (f"Simulation, {Simulation(1).engine} engine" if args.simulation_chains
+    on_simulation = args.simulation_chains or Simulation(1).engine == "compiled"
+    engine = (f"Simulation, {Simulation(1).engine} engine" if on_simulation
               else "plain-Python engine")
     print(f"\nExact check against the original (three chains together, {engine})")
     if args.simulation_chains:
-        import coursekit.deeptraffic.evaluate as evaluate_module
+        # (the module, not the function of the same name that the package exports)
+        evaluate_module = importlib.import_module("coursekit.deeptraffic.evaluate")
         evaluate_module._PYTHON_CHAINS = 0
     results, cpu, wall = timed(lambda: evaluate_many(list(POLICIES.values()), runs=runs,
                                                      frames=frames, mode="exact"))

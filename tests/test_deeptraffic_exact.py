@@ -180,15 +180,19 @@ def test_python_engine_equals_simulation_frame_by_frame(config, engine):
         assert road.run_score() == sim.run_scores()[0]
 
 
-def test_exact_mode_gives_the_same_chains_on_either_engine():
-    # More than _PYTHON_CHAINS policies run on numpy's Simulation (one road each); one policy
-    # alone on the plain-Python engine. The chains are the same.
+def test_exact_mode_gives_the_same_chains_on_either_engine(monkeypatch):
+    # With the compiled engine every chain runs on Simulation (one road each); without it one
+    # policy alone runs on the plain-Python engine, and more than _PYTHON_CHAINS on numpy's
+    # Simulation. The chains are the same.
     policies = [0, 1, 2, 3, 4]
     assert len(policies) > _PYTHON_CHAINS
     together = evaluate_many(policies, runs=3, frames=500, mode="exact")
-    for policy, result in zip(policies, together):
-        alone = evaluate(policy, runs=3, frames=500, mode="exact")
+    monkeypatch.setenv("COURSEKIT_DEEPTRAFFIC_ENGINE", "numpy")
+    on_numpy = evaluate_many(policies, runs=3, frames=500, mode="exact")
+    for policy, result, numpy_result in zip(policies, together, on_numpy):
+        alone = evaluate(policy, runs=3, frames=500, mode="exact")  # (exact.py)
         assert list(alone.per_run_scores) == list(result.per_run_scores), policy
+        assert list(numpy_result.per_run_scores) == list(result.per_run_scores), policy
 
 
 def test_python_engine_divides_by_zero_as_ieee_arithmetic():

@@ -423,9 +423,10 @@ def test_the_engines_agree_on_views_and_replaced_arrays():
         assert_same_state(*sims, frame)
 
 
-def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan():
+@pytest.mark.parametrize("advance", ["frame", "run"])
+def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan(advance):
     # The ego's gas at exactly 0 behind a stopped car: its safety factor is 0/0 = NaN, and
-    # in the next frame its position.
+    # in the next frame its position. (run: inside a stretch of frames nobody decides in.)
     sims = [fresh(engine=e) for e in ("numpy", "compiled")]
     for sim in sims:
         clear_road(sim)
@@ -435,10 +436,14 @@ def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan():
         sim.speed[0, 5] = 0.0  # stopped (the value its stamp holds this frame)
         sim.a[0, 0] = 0.0
         with np.errstate(invalid="ignore"):
-            sim.frame(NO_ACTION)
-            assert np.isnan(sim.c[0, 0])
             with pytest.raises(FloatingPointError, match="position became NaN"):
-                sim.frame(NO_ACTION)
+                if advance == "run":
+                    sim.run(NO_ACTION, 10)
+                else:
+                    sim.frame(NO_ACTION)
+                    assert np.isnan(sim.c[0, 0])
+                    sim.frame(NO_ACTION)
+        assert sim.frames_done == 2  # the frame that failed is not counted
     assert NAN_POSITION_ERROR.startswith("a car's position became NaN")
     assert_same_state(*sims, "after the error")
 
@@ -456,3 +461,35 @@ def test_choosing_an_engine(monkeypatch):
     assert Simulation(2).engine == "numpy"
     with pytest.raises(ValueError, match=r"needs numba: pip install 'coursekit\[fast\]'"):
         Simulation(2, engine="compiled")
+
+
+@pytest.mark.parametrize("n_roads", [1, 7, 300])
+def test_the_engines_place_the_cars_alike(n_roads):
+    # The placement's quirks (a missing entry deletes the last one) over many seeds, some
+    # negative, on one road (compiled: one loop per road) and on many (numpy: across roads).
+    for seed in range(3):
+        seeds = np.random.default_rng(seed).integers(-10**9, 10**9, n_roads)
+        draws = np.random.default_rng(seed).random((n_roads, 40))
+        sims = [Simulation(n_roads, engine=e) for e in ("numpy", "compiled")]
+        for sim in sims:
+            sim.reset(seeds, draws)
+        for name in ("x", "y", "lane", "tx", "a", "u", "v"):
+            a, b = getattr(sims[0], name), getattr(sims[1], name)
+            assert a.tobytes() == b.tobytes(), (seed, name)
+
+
+@pytest.mark.parametrize("other_agents", [0, 4])
+def test_run_is_frame_after_frame(engine, other_agents):
+    # Simulation.run(policy, n) is n calls of frame(policy); on the compiled engine the frames
+    # in which nobody decides run in one call (with other agents deciding on frames 3i, fewer).
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    stepped, run = (fresh(20, seed=5, engine=engine, other_agents=other_agents)
+                    for _ in range(2))
+    with np.errstate(all="ignore"):
+        for chunk in (1, 7, 29, 30, 31, 100, 203):
+            for _ in range(chunk):
+                stepped.frame(lambda x: rng_a.integers(0, 5, len(x)))
+            run.run(lambda x: rng_b.integers(0, 5, len(x)), chunk)
+            assert run.frames_done == stepped.frames_done
+            assert_same_state(stepped, run, chunk)
+    assert np.array_equal(stepped.run_scores(), run.run_scores())

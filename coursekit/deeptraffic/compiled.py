@@ -29,6 +29,7 @@ import numpy as np
 
 from coursekit.deeptraffic import rng
 from coursekit.deeptraffic.config import (
+    EGO_BLOCK_PATCH,
     EGO_Y,
     LANE_CHANGE_STATE,
     LANES,
@@ -41,11 +42,12 @@ from coursekit.deeptraffic.config import (
     SAFETY_DY,
     SAMPLE_DX,
     SAMPLE_DY,
+    SPAWN_BLOCK,
     SPAWN_BOTTOM,
     SPAWN_TOP,
 )
 
-__all__ = ["AVAILABLE", "NAN_POSITION", "drive"]
+__all__ = ["AVAILABLE", "NAN_POSITION", "drive", "place", "plain_frames"]
 
 # numba is imported, and the loop compiled (or loaded from numba's cache), at the first call of
 # ``drive``: importing it costs about half a second, which a program that never drives many
@@ -58,6 +60,7 @@ _MULTIPLIER, _MODULUS = rng.MULTIPLIER, rng.MODULUS
 _SAMPLE_DY = np.array(SAMPLE_DY)
 _SAFETY_DY, _SAFETY_CAP = np.array(SAFETY_DY), np.array(SAFETY_CAP)
 _DX0, _DX1 = SAMPLE_DX
+_BLOCK_START, _BLOCK_STOP = SPAWN_BLOCK.start, SPAWN_BLOCK.stop
 
 
 def _step(state: int) -> int:
@@ -239,15 +242,76 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
     return 1 if changing else 0
 
 
+def _frames_loop(frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                 width, road_template, n_red, sliding, track_passed, speed_sums, score_sum):
+    """``frames`` frames in which nobody decides, each ``_drive_loop`` (steps 1-4, the same
+    arguments), the reward's speed sums ``N += c*a`` of the red cars (step 7; ``speed_sums``
+    (R, n_red)) and the score ``O += max(0, c_i*a_i) / n_red`` red car by red car (step 10;
+    ``score_sum`` (R,)), as ``Simulation.drive`` and ``end_frame`` do them. Returns the number
+    of frames done and the last status (it stops at ``NAN_POSITION``, before that frame's
+    sums)."""
+    R = x.shape[0]
+    status = 1 if sliding else 0
+    for f in range(frames):
+        status = _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                             width, road_template, n_red, status == 1, track_passed)
+        if status == NAN_POSITION:
+            return f, status
+        for r in range(R):
+            total = score_sum[r]
+            for j in range(n_red):
+                speed_sums[r, j] += speed[r, j]
+                term = speed[r, j] if speed[r, j] > 0.0 or speed[r, j] != speed[r, j] else 0.0
+                total += term if n_red == 1 else term / n_red  # (numpy's maximum keeps a NaN)
+            score_sum[r] = total
+    return frames, status
+
+
+def _place_loop(uniforms, lane, y):
+    """``Simulation._place`` for cars 1..19 of every road (its docstring states the rule):
+    the free-cell list as a mask of the 490 cells k = 7*patch + lane, with a pointer to its
+    last entry; ``uniforms`` (R, 19) are the draws from ``u``. Writes ``lane`` and ``y``."""
+    n_cells = LANES * PATCHES
+    present = np.empty(n_cells, dtype=np.bool_)
+    for r in range(uniforms.shape[0]):
+        present[:] = True
+        last, n_free = n_cells - 1, n_cells
+        patch, car_lane = EGO_BLOCK_PATCH, 3
+        for car in range(N_CARS):
+            if car > 0:  # the j-th entry of the list
+                j = math.floor(n_free * uniforms[r, car - 1])
+                k = -1
+                for k in range(n_cells):
+                    if present[k]:
+                        if j == 0:
+                            break
+                        j -= 1
+                patch, car_lane = k // LANES, k % LANES
+                lane[r, car] = car_lane
+                y[r, car] = math.floor(patch / 70 * 700)  # (quirk: 10*patch - 1 for 7 patches)
+            for g in range(_BLOCK_START, _BLOCK_STOP):  # remove the car's block
+                p = patch + g
+                k = LANES * p + car_lane
+                if 0 <= p < PATCHES and present[k]:
+                    present[k] = False
+                else:  # (quirk: an entry that is not there deletes the last one)
+                    present[last] = False
+                n_free -= 1
+                while not present[last]:
+                    last -= 1
+
+
 def _compile():
-    """Compile ``_drive_loop`` with numba. Its helpers are compiled first and take the place of
-    their Python versions in this module, where the loop finds them (inlined into it)."""
+    """Compile the loops with numba. The helpers are compiled first and take the place of
+    their Python versions in this module, where the loops find them (inlined into them)."""
     import numba
 
+    g = globals()
     for name in ("_step", "_minimum", "_stamp_by_formulas", "_safety"):
-        globals()[name] = numba.njit(inline="always", error_model="numpy", cache=True)(
-            globals()[name])
-    return numba.njit(error_model="numpy", cache=True, nogil=True)(_drive_loop)
+        g[name] = numba.njit(inline="always", error_model="numpy", cache=True)(g[name])
+    loop = numba.njit(error_model="numpy", cache=True, nogil=True)
+    g["_drive_loop"] = loop(_drive_loop)
+    return g["_drive_loop"], loop(_frames_loop), loop(_place_loop)
 
 
 _compiled = None
@@ -256,7 +320,23 @@ _compiled = None
 def drive(*args):
     """Steps 1-4 and ``speed = c*a`` on every road (the arguments and result of
     ``_drive_loop``), compiled at the first call."""
+    return _loops()[0](*args)
+
+
+def plain_frames(*args):
+    """Frames in which nobody decides (the arguments and result of ``_frames_loop``), compiled
+    at the first call."""
+    return _loops()[1](*args)
+
+
+def place(*args):
+    """The start positions of cars 1..19 (the arguments of ``_place_loop``), compiled at the
+    first call."""
+    return _loops()[2](*args)
+
+
+def _loops():
     global _compiled
     if _compiled is None:
         _compiled = _compile()
-    return _compiled(*args)
+    return _compiled

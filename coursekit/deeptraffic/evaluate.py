@@ -23,10 +23,12 @@ have the same distribution; they differ from the exact ones run by run (the whit
 at other speeds) by the run-to-run noise, and the evaluation score by about the noise of a
 median of 500 runs (see ``tests/test_deeptraffic_fast.py``).
 
-Exact mode runs on ``exact.ExactRoad``, the game in plain Python floats (on one road that is
-several times faster than numpy, whose per-call overhead dominates on 20 cars), and for many
-policies at once (``evaluate_many``, more than ``_PYTHON_CHAINS``) on ``Simulation``, one road
-per policy. Both give the same numbers bit for bit.
+Exact mode runs on ``Simulation``, one road per policy, when its compiled engine is there
+(numba, ``coursekit[fast]``: on one road about 4 times faster than the plain-Python engine);
+without it, on ``exact.ExactRoad``, the game in plain Python floats (on one road several times
+faster than numpy, whose per-call overhead dominates on 20 cars), and for many policies at once
+(``evaluate_many``, more than ``_PYTHON_CHAINS``) on numpy's ``Simulation``. All give the same
+numbers bit for bit.
 
 The course's older protocol (``protocol="2017"``)
 -------------------------------------------------
@@ -55,7 +57,7 @@ from coursekit.deeptraffic import rng
 from coursekit.deeptraffic.config import LOAD_DRAWS, DeepTrafficConfig, check_actions
 from coursekit.deeptraffic.exact import ExactRoad
 from coursekit.deeptraffic.policy import ConvNetJSNet, as_policy
-from coursekit.deeptraffic.sim import Simulation
+from coursekit.deeptraffic.sim import Simulation, default_engine
 
 __all__ = [
     "MODES",
@@ -72,8 +74,9 @@ MODES = ("exact", "fast")
 # protocol -> (runs, frames per run): the 2018 site's doEvalRun(500, 2000), and the 2017
 # course's 10 runs of 30 simulated minutes (30 min x 60 s x 30 frames/s).
 PROTOCOLS = {"2018": (500, 2000), "2017": (10, 30 * 60 * 30)}
-# Exact mode with up to this many policies (chains) uses the plain-Python engine, one road
-# after the other; with more, numpy's Simulation with one road per chain costs less per road
+# Without the compiled engine, exact mode with up to this many policies (chains) uses the
+# plain-Python engine, one road after the other; with more, numpy's Simulation with one road
+# per chain costs less per road
 # (measured: a frame costs about 40 us per road in Python, and in numpy about 120 us plus
 # 5 us per road, so they break even at 3 to 4 chains).
 _PYTHON_CHAINS = 3
@@ -223,15 +226,15 @@ def evaluate_many(policies, runs: int | None = None, frames: int | None = None,
             for scores in table]
 
 
-def _run_frames(advance, n_roads: int, frames: int, bar) -> None:
-    """Call ``advance()`` (one frame of ``n_roads`` roads) ``frames`` times, updating ``bar``."""
+def _run_frames(run, n_roads: int, frames: int, bar) -> None:
+    """Advance ``n_roads`` roads ``frames`` frames with ``run(k)`` (k frames at a time),
+    updating ``bar`` every tenth of them."""
     step = max(1, frames // 10)
-    for f in range(frames):
-        advance()
-        if bar is not None and (f + 1) % step == 0:
-            bar.update(step * n_roads)
-    if bar is not None and frames % step:
-        bar.update((frames % step) * n_roads)
+    for start in range(0, frames, step):
+        k = min(step, frames - start)
+        run(k)
+        if bar is not None:
+            bar.update(k * n_roads)
 
 
 class _OnePolicyPerRoad:
@@ -251,15 +254,16 @@ def _exact_runs(policies, runs, frames, config, bar) -> np.ndarray:
     """The chains: run r's cars are constructed from the v stream run r - 1 left.
 
     Returns the run scores, shape (len(policies), runs)."""
-    if len(policies) > _PYTHON_CHAINS:
+    if len(policies) > _PYTHON_CHAINS or default_engine() == "compiled":
         return _exact_runs_numpy(policies, runs, frames, config, bar)
     roads = [ExactRoad(config) for _ in policies]
     v = [loaded_game_v_state()] * len(policies)
     scores = np.empty((len(policies), runs))
 
-    def advance():
-        for road, policy in zip(roads, policies):  # the policies asked in road order, as
-            road.frame(policy)                     # Simulation asks them for its roads
+    def advance(frames):
+        for _ in range(frames):
+            for road, policy in zip(roads, policies):  # the policies asked in road order, as
+                road.frame(policy)                     # Simulation asks them for its roads
 
     for r in range(1, runs + 1):
         for road, state in zip(roads, v):
@@ -271,7 +275,7 @@ def _exact_runs(policies, runs, frames, config, bar) -> np.ndarray:
 
 
 def _exact_runs_numpy(policies, runs, frames, config, bar) -> np.ndarray:
-    """``_exact_runs`` on a numpy ``Simulation``, one road per chain (many policies)."""
+    """``_exact_runs`` on a ``Simulation``, one road per chain."""
     sim = Simulation(len(policies), config)
     policy = _OnePolicyPerRoad(policies)
     v = np.full(len(policies), loaded_game_v_state(), dtype=np.int64)
@@ -279,7 +283,7 @@ def _exact_runs_numpy(policies, runs, frames, config, bar) -> np.ndarray:
     for r in range(1, runs + 1):
         draws = rng.to_uniform(rng.next_states(v, LOAD_DRAWS))
         sim.reset(np.full(len(policies), r), draws)
-        _run_frames(partial(sim.frame, policy), sim.n_roads, frames, bar)
+        _run_frames(partial(sim.run, policy), sim.n_roads, frames, bar)
         scores[:, r - 1] = sim.run_scores()
         v = sim.v
     return scores
@@ -295,6 +299,6 @@ def _fast_runs(policy, runs, frames, config, seed, batch_roads, bar) -> np.ndarr
         if sim is None or sim.n_roads != hi - lo:
             sim = Simulation(hi - lo, config)
         sim.reset(np.arange(lo + 1, hi + 1), draws[lo:hi])
-        _run_frames(partial(sim.frame, policy), sim.n_roads, frames, bar)
+        _run_frames(partial(sim.run, policy), sim.n_roads, frames, bar)
         scores[lo:hi] = sim.run_scores()
     return scores

@@ -210,6 +210,12 @@ class Simulation:
         and it deletes the *last* element instead. Removal keeps the list sorted, so the list is
         the sorted set of cells still present; ``present`` holds that set per road.
         """
+        self.y[:, 0], self.x[:, 0], self.lane[:, 0] = EGO_Y, EGO_X, 3
+        uniforms = rng.to_uniform(rng.next_states(self.u, N_CARS - 1))
+        self.u = rng.advance(self.u, N_CARS - 1)
+        if self.engine == "compiled":  # (on a few roads this costs less than numpy's calls)
+            compiled.place(uniforms, self.lane, self.y)
+            return
         R, roads = self.n_roads, self._roads
         n_cells = 7 * PATCHES
         present = np.ones((R, n_cells), dtype=bool)
@@ -229,10 +235,7 @@ class Simulation:
                     last[gone] -= 1
                     gone = ~present[roads, last]
 
-        self.y[:, 0], self.x[:, 0], self.lane[:, 0] = EGO_Y, EGO_X, 3
         remove_block(np.full(R, EGO_BLOCK_PATCH), np.full(R, 3))
-        uniforms = rng.to_uniform(rng.next_states(self.u, N_CARS - 1))
-        self.u = rng.advance(self.u, N_CARS - 1)
         for car in range(1, N_CARS):
             # (counted as int32 bytes: a cumsum of bools, cast to int64 item by item, costs
             # about 15 times more)
@@ -259,6 +262,31 @@ class Simulation:
             inputs, _ = self.ego_decision_inputs()
             self.apply_actions(0, check_actions(policy(inputs), self.n_roads))
         self.end_frame()
+
+    def run(self, policy: Callable[[np.ndarray], np.ndarray], frames: int) -> None:
+        """Advance ``frames`` frames: the same as calling ``frame(policy)`` that many times. On
+        the compiled engine the frames in which nobody decides (29 of every 30 without other
+        agents) run in one compiled call each stretch, without Python between frames."""
+        left = int(frames)
+        while left > 0:
+            plain = min(left, self._frames_to_decision()) if self.engine == "compiled" else 0
+            if plain:
+                self._plain_frames_compiled(plain)
+                left -= plain
+            if left:
+                self.frame(policy)
+                left -= 1
+
+    def _frames_to_decision(self) -> int:
+        """How many frames from now on are ones in which nobody decides (``frame``'s steps 5
+        and 8: the ego on G mod 30 == 0, extra red car i on G mod 30 == 3*i)."""
+        n = 0
+        while n < FRAMES_PER_DECISION:
+            phase = (self.frames_done + n) % FRAMES_PER_DECISION
+            if phase == 0 or (phase % 3 == 0 and phase // 3 < self.n_red):
+                break
+            n += 1
+        return n
 
     @property
     def decision_due(self) -> bool:
@@ -287,20 +315,40 @@ class Simulation:
         # read afterwards: in ego_decision_inputs).
         self.speed_sums += self.speed[:, :self.n_red]
 
-    def _drive_compiled(self) -> None:
-        """Steps 1-4 and ``speed = c*a`` in one compiled loop per road (``compiled.drive``)."""
-        for name in ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll"):
-            array = getattr(self, name)  # (someone may have replaced one with a view)
+    def _compiled_state(self) -> tuple:
+        """The arguments of the compiled loops (``compiled._drive_loop``): the state arrays,
+        each made C-contiguous first (someone may have replaced one with a view)."""
+        for name in ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll", "passed"):
+            array = getattr(self, name)
             if not array.flags.c_contiguous:
                 setattr(self, name, np.ascontiguousarray(array))
-        status = compiled.drive(self.x, self.y, self.lane, self.tx, self.a, self.c, self.speed,
-                                self.v, self.scroll, self.passed, self.map.codes.reshape(-1),
-                                self.map.values, self._map_base, self.map.width,
-                                self.map.road_template, self.n_red, self._changing,
-                                self.track_passed)
+        return (self.x, self.y, self.lane, self.tx, self.a, self.c, self.speed, self.v,
+                self.scroll, self.passed, self.map.codes.reshape(-1), self.map.values,
+                self._map_base, self.map.width, self.map.road_template, self.n_red,
+                self._changing, self.track_passed)
+
+    def _drive_compiled(self) -> None:
+        """Steps 1-4 and ``speed = c*a`` in one compiled loop per road (``compiled.drive``)."""
+        status = compiled.drive(*self._compiled_state())
         if status == compiled.NAN_POSITION:
             raise FloatingPointError(NAN_POSITION_ERROR)
         self._changing = bool(status)
+        self._map_ready = True
+
+    def _plain_frames_compiled(self, frames: int) -> None:
+        """``frames`` frames in which nobody decides, in one compiled call
+        (``compiled.plain_frames``: ``drive``'s steps, the speed sums and ``end_frame``)."""
+        if not self._ready:
+            raise RuntimeError("call reset() before the first frame")
+        for name in ("speed_sums", "score_sum"):
+            if not getattr(self, name).flags.c_contiguous:
+                setattr(self, name, np.ascontiguousarray(getattr(self, name)))
+        done, status = compiled.plain_frames(frames, *self._compiled_state(), self.speed_sums,
+                                             self.score_sum)
+        self.frames_done += done
+        if status == compiled.NAN_POSITION:
+            raise FloatingPointError(NAN_POSITION_ERROR)
+        self._changing = status == 1
         self._map_ready = True
 
     def _drive_numpy(self) -> None:
