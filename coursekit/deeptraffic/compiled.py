@@ -1,23 +1,33 @@
-"""The frame's steps 1-4 compiled with numba, when it is installed: ``Simulation``'s fast engine.
+"""DeepTraffic's frame compiled with numba, when it is installed: ``Simulation``'s fast engine.
 
-``Simulation.drive`` runs the game's frame on many roads at once. In numpy (``kernels.py``)
-that frame is about a hundred whole-array calls whose cost is per element and per call; here
-the same rules are one loop per road, car by car, in the order ``exact.py`` states them,
-compiled by numba (``pip install 'coursekit[fast]'``) to machine code. It gives the same
-numbers bit for bit (``tests/test_deeptraffic_sim.py`` compares both engines after every
-frame): every formula is written as in ``exact.py`` and ``sim.py``, operation for operation,
-in IEEE double precision; numba's ``error_model="numpy"`` makes a division by zero inf or NaN,
-as in numpy and the original, where Python would raise; and numba, like C compilers by
-default, neither reorders float arithmetic nor fuses a multiply and an add unless told to
-(``fastmath``, not used here).
+``Simulation`` runs the game's frame on many roads at once. In numpy (``kernels.py``) steps
+1-4 of a frame are about a hundred whole-array calls whose cost is per element and per call;
+here the same rules are one loop per road, car by car, in the order and with the shortcuts of
+``exact.py``, compiled by numba (``pip install 'coursekit[fast]'``) to machine code:
+
+* ``drive``: steps 1-4 of a frame (move, slide, re-spawn, stamp, safety system, random lane
+  changes) and ``speed = c*a``, on every road;
+* ``plain_frames``: several frames in which nobody decides, each ``drive``'s steps, the
+  reward's speed sums and the score (``Simulation.run``: 29 frames of every 30);
+* ``place``: the start positions (``Simulation._place``).
+
+They give the same numbers bit for bit (``tests/test_deeptraffic_sim.py`` compares both
+engines byte for byte after every frame, ``tests/test_deeptraffic_exact.py`` each against
+``exact.py``, and ``benchmarks/bench_deeptraffic.py`` all 1,500 runs of the reference
+evaluations against the original's): every formula is written as in ``exact.py`` and
+``sim.py``, operation for operation, in IEEE double precision; numba's
+``error_model="numpy"`` makes a division by zero inf or NaN, as in numpy and the original,
+where Python would raise; and no ``fastmath``, so that the compiler neither reorders float
+arithmetic nor fuses a multiply and an add.
 
 The map is ``kernels.RoadMaps``'s: int8 codes per cell (a car's index, ``EMPTY``, ``OFF_MAP``)
-and each code's value per road; this module writes and reads it exactly as the numpy kernels
-do, so the steps after ``drive`` (the ego's second stamp, the learning inputs, the actions)
-read the same map whichever engine drove.
+and each code's value per road; these loops write and read it as the numpy kernels do, so the
+steps outside them (the ego's second stamp, the learning inputs, the actions) read the same
+map whichever engine drove.
 
-Compiling takes a few seconds; numba caches the machine code next to this file (or in its
-user-wide cache when the package folder is read-only), so it is paid once per installation.
+numba is imported and the loops compiled at their first call: about 3 s, then cached by numba
+next to this file (in ``~/.cache/numba`` when the package folder is read-only), so that a
+later process loads them in about half a second, plus half a second to import numba.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ import math
 import numpy as np
 
 from coursekit.deeptraffic import rng
+from coursekit.deeptraffic.kernels import EMPTY, OFF_MAP
 from coursekit.deeptraffic.config import (
     EGO_BLOCK_PATCH,
     EGO_Y,
@@ -49,13 +60,12 @@ from coursekit.deeptraffic.config import (
 
 __all__ = ["AVAILABLE", "NAN_POSITION", "drive", "place", "plain_frames"]
 
-# numba is imported, and the loop compiled (or loaded from numba's cache), at the first call of
-# ``drive``: importing it costs about half a second, which a program that never drives many
-# roads (a grader's child process, say) should not pay.
+# (numba is imported at the first call, not here: a program that never drives a road, a
+# grader's process say, should not pay its half second.)
 AVAILABLE = importlib.util.find_spec("numba") is not None
 NAN_POSITION = -1  # drive's status when a car's y became NaN (nothing after the move is done)
 
-_EMPTY, _SLOT = -1, 2  # kernels.EMPTY, and the offset of code k's value in RoadMaps.values
+_EMPTY, _SLOT = EMPTY, -OFF_MAP  # RoadMaps.values keeps code k's value in slot k - OFF_MAP
 _MULTIPLIER, _MODULUS = rng.MULTIPLIER, rng.MODULUS
 _SAMPLE_DY = np.array(SAMPLE_DY)
 _SAFETY_DY, _SAFETY_CAP = np.array(SAFETY_DY), np.array(SAFETY_CAP)

@@ -9,6 +9,13 @@ same random streams both give the same positions, bit for bit, and the same per-
 The numpy kernels that make the map and the safety system cheap on many roads are in
 ``kernels.py``; this module keeps the frame in the order the original runs it.
 
+Two engines compute steps 1-4 (``ENGINES``; ``Simulation(engine=...)``, by default
+``default_engine()``): "numpy", the kernels' whole-array calls, and "compiled", the same rules
+as one loop per road compiled by numba (``compiled.py``, ``pip install 'coursekit[fast]'``),
+which also runs the frames nobody decides in (``run``) and the placement without Python in
+between. Both give the same numbers bit for bit; the compiled one is the faster, several
+times on a few roads, where numpy's cost per call dominates.
+
 How one frame goes (the original's order)
 -----------------------------------------
 ``drive`` does steps 1-7, ``ego_decision_inputs`` 6 and 8, ``apply_actions`` 9, ``end_frame``
