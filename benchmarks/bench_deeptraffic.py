@@ -96,11 +96,14 @@ def timed(fn):
 
 
 def first_frame() -> tuple[float, float]:
-    """CPU and wall seconds of a process's first ``Simulation`` frame (for the compiled engine:
-    numba's import and the loop's loading or compiling)."""
-    sim = Simulation(1)
-    sim.reset([1], np.random.default_rng(0).random((1, 40)))
-    _, cpu, wall = timed(lambda: sim.frame(no_action))
+    """CPU and wall seconds of a process's first ``Simulation`` reset and frame (for the
+    compiled engine: numba's import and the loops' loading or compiling)."""
+    def first():
+        sim = Simulation(1)
+        sim.reset([1], np.random.default_rng(0).random((1, 40)))
+        sim.frame(no_action)
+
+    _, cpu, wall = timed(first)
     return cpu, wall
 
 

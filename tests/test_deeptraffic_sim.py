@@ -493,3 +493,23 @@ def test_run_is_frame_after_frame(engine, other_agents):
             assert run.frames_done == stepped.frames_done
             assert_same_state(stepped, run, chunk)
     assert np.array_equal(stepped.run_scores(), run.run_scores())
+
+
+def test_plain_frames_road_by_road_equal_frame_by_frame(monkeypatch):
+    # Simulation.run hands the compiled loop its stretches to run road by road (all frames of
+    # one road, then the next) unless a NaN could come up; frame by frame gives the same game.
+    plain_frames = compiled.plain_frames
+    orders = []
+
+    def frame_by_frame(*args):
+        orders.append(args[-1])
+        return plain_frames(*args[:-1], False)
+
+    sims = [fresh(40, seed=9, engine="compiled", other_agents=2) for _ in range(2)]
+    rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
+    with np.errstate(all="ignore"):
+        sims[0].run(lambda x: rng_a.integers(0, 5, len(x)), 700)
+        monkeypatch.setattr(compiled, "plain_frames", frame_by_frame)
+        sims[1].run(lambda x: rng_b.integers(0, 5, len(x)), 700)
+    assert orders and all(orders)  # road by road was chosen every time
+    assert_same_state(*sims, "after 700 frames")

@@ -350,8 +350,13 @@ class Simulation:
         for name in ("speed_sums", "score_sum"):
             if not getattr(self, name).flags.c_contiguous:
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)))
+        # Road by road is faster, but at a NaN it would leave the roads at different frames;
+        # a position becomes NaN only after a safety factor 0/0 (a car stopped in a cell and a
+        # gas of exactly 0: only a red car's can be, white cars have 1 to 1.35), so road by
+        # road unless a red car's gas is 0 or a speed is already NaN.
+        by_road = not ((self.a[:, :self.n_red] == 0).any() or np.isnan(self.speed).any())
         done, status = compiled.plain_frames(frames, *self._compiled_state(), self.speed_sums,
-                                             self.score_sum)
+                                             self.score_sum, by_road)
         self.frames_done += done
         if status == compiled.NAN_POSITION:
             raise FloatingPointError(NAN_POSITION_ERROR)
