@@ -178,9 +178,9 @@ def main(argv=None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"DeepTraffic benchmark ({'quick' if quick else 'full'}), {os.cpu_count()} cores, "
           f"load average {load:.1f}")
-    engines = [e for e in ENGINES if e == "numpy" or compiled.AVAILABLE]
+    engines = [e for e in ENGINES if e == "numpy" or not compiled.unavailable()]
     if "compiled" not in engines:
-        print("(numba is not installed: the compiled engine is not measured; "
+        print(f"(the compiled engine is not measured: {compiled.unavailable()}; "
               "pip install 'coursekit[fast]')")
     before, now = [], {e: [] for e in engines}
     if args.baseline:

@@ -382,7 +382,7 @@ def assert_same_state(sim_a, sim_b, where):
 def test_the_compiled_engine_is_installed_where_the_suite_runs():
     # The suite installs coursekit[dev], which brings numba (coursekit[fast]); without it the
     # tests below would test one engine against itself.
-    assert compiled.AVAILABLE, "numba is not installed: pip install 'coursekit[fast]'"
+    assert not compiled.unavailable(), f"{compiled.unavailable()}: pip install 'coursekit[fast]'"
     assert sim_module.default_engine() in ("compiled", "numpy")
 
 
@@ -457,10 +457,14 @@ def test_choosing_an_engine(monkeypatch):
     with pytest.raises(ValueError, match="COURSEKIT_DEEPTRAFFIC_ENGINE must be one of"):
         Simulation(2)
     monkeypatch.delenv("COURSEKIT_DEEPTRAFFIC_ENGINE")
-    monkeypatch.setattr(compiled, "AVAILABLE", False)  # as without numba
+    monkeypatch.setattr(compiled, "unavailable", lambda: "numba is not installed")  # as without
     assert Simulation(2).engine == "numpy"
-    with pytest.raises(ValueError, match=r"needs numba: pip install 'coursekit\[fast\]'"):
+    with pytest.raises(ValueError, match=r"needs numba \(numba is not installed\): "
+                                         r"pip install 'coursekit\[fast\]'"):
         Simulation(2, engine="compiled")
+    sim = Simulation(2, engine="numpy")
+    with pytest.raises(ValueError, match="engine must be one of numpy, compiled, got 'Compiled'"):
+        sim.engine = "Compiled"
 
 
 @pytest.mark.parametrize("n_roads", [1, 7, 300])
@@ -494,22 +498,3 @@ def test_run_is_frame_after_frame(engine, other_agents):
             assert_same_state(stepped, run, chunk)
     assert np.array_equal(stepped.run_scores(), run.run_scores())
 
-
-def test_plain_frames_road_by_road_equal_frame_by_frame(monkeypatch):
-    # Simulation.run hands the compiled loop its stretches to run road by road (all frames of
-    # one road, then the next) unless a NaN could come up; frame by frame gives the same game.
-    plain_frames = compiled.plain_frames
-    orders = []
-
-    def frame_by_frame(*args):
-        orders.append(args[-1])
-        return plain_frames(*args[:-1], False)
-
-    sims = [fresh(40, seed=9, engine="compiled", other_agents=2) for _ in range(2)]
-    rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
-    with np.errstate(all="ignore"):
-        sims[0].run(lambda x: rng_a.integers(0, 5, len(x)), 700)
-        monkeypatch.setattr(compiled, "plain_frames", frame_by_frame)
-        sims[1].run(lambda x: rng_b.integers(0, 5, len(x)), 700)
-    assert orders and all(orders)  # road by road was chosen every time
-    assert_same_state(*sims, "after 700 frames")

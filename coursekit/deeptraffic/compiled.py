@@ -32,8 +32,11 @@ later process loads them in about half a second, plus half a second to import nu
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib.util
 import math
+import threading
 
 import numpy as np
 
@@ -58,11 +61,10 @@ from coursekit.deeptraffic.config import (
     SPAWN_TOP,
 )
 
-__all__ = ["AVAILABLE", "NAN_POSITION", "drive", "place", "plain_frames"]
+__all__ = ["NAN_POSITION", "drive", "place", "plain_frames", "unavailable"]
 
-# (numba is imported at the first call, not here: a program that never drives a road, a
-# grader's process say, should not pay its half second.)
-AVAILABLE = importlib.util.find_spec("numba") is not None
+# (numba is imported by ``unavailable`` and the first call of a loop, not here: a program that
+# never drives a road, a grader's process say, should not pay its half second.)
 NAN_POSITION = -1  # drive's status when a car's y became NaN (nothing after the move is done)
 
 _EMPTY, _SLOT = EMPTY, -OFF_MAP  # RoadMaps.values keeps code k's value in slot k - OFF_MAP
@@ -121,124 +123,6 @@ def _safety(codes, values_r, cell1, cell2, cell3, cell4, a):
     return _minimum(c, _bound(codes, values_r, cell4, a, _SAFETY_CAP[3]))
 
 
-def _move_road(r, x, y, tx, speed, scroll, passed, sliding, track_passed):
-    """Step 2's move of road r, ``y -= c*a - scroll``, and the slide toward the target lane
-    (when ``sliding``: a car may be between lanes). Returns (a car is still between lanes, a y
-    became NaN)."""
-    e = scroll[r, 0]
-    changing = nan = False
-    for i in range(N_CARS):
-        before = y[r, i] >= EGO_Y
-        y[r, i] -= speed[r, i] - e
-        if track_passed and i > 0:
-            now = y[r, i] >= EGO_Y
-            passed[r] += (now and not before) - (before and not now)
-        if sliding and x[r, i] != tx[r, i]:
-            d = tx[r, i] - x[r, i]
-            if abs(d) < LATERAL_STEP:
-                x[r, i] = tx[r, i]
-            else:
-                x[r, i] += math.copysign(LATERAL_STEP, d)
-                changing = True
-        nan |= y[r, i] != y[r, i]  # noqa: PLR0124 (NaN)
-    return changing, nan
-
-
-def _drive_road(r, x, y, lane, tx, a, c, speed, v, scroll, codes, values, base, W,
-                road_template, n_red):
-    """The rest of steps 2-4 on road r after its move: re-spawns, the stamps, the scroll, the
-    safety system and the random lane changes, and ``speed = c*a``. Returns whether a lane
-    change started."""
-    b = base[r]
-    state = v[r]
-    values_r = values[r]
-    changing = False
-    # Re-spawn the cars that left the map, in car order (lane, then a white car's gas).
-    for i in range(N_CARS):
-        if not -68.0 <= y[r, i] <= 768.0:
-            state = _step(state)
-            new_lane = math.floor(7 * ((state - 1) / (_MODULUS - 1)))
-            lane[r, i] = new_lane
-            tx[r, i] = 20.0 * new_lane + 4
-            x[r, i] = tx[r, i]
-            if i >= n_red:
-                state = _step(state)
-                a[r, i] = 1 + 0.7 * (0.5 * ((state - 1) / (_MODULUS - 1)))
-            y[r, i] = SPAWN_BOTTOM if y[r, i] < -68.0 else SPAWN_TOP
-    # 1.-2. Clear the road and stamp every car in order (a later car's code overwrites an
-    # earlier one's), on the road only. top_cells[i]: car i's top cell in its safety column,
-    # or -1 when its safety cells must come from the formulas.
-    road = codes[b:b + road_template.size]
-    for k in range(road_template.size):
-        road[k] = road_template[k]
-    xr, yr, lr, txr, ar, cr, spr = x[r], y[r], lane[r], tx[r], a[r], c[r], speed[r]
-    # (first the divisions of all 20 cars, in a loop without branches that the processor runs
-    # several at a time)
-    tops, fracs = np.empty(N_CARS, dtype=np.int64), np.empty(N_CARS)
-    for i in range(N_CARS):
-        values_r[i + _SLOT] = spr[i]
-        q = yr[i] / 10
-        top = math.floor(q)
-        tops[i] = top
-        fracs[i] = q - top
-    top_cells = np.empty(N_CARS, dtype=np.int64)
-    for i in range(N_CARS):
-        xi, yi = xr[i], yr[i]
-        row0, frac = tops[i], fracs[i]
-        if not (xi == txr[i] and ROW_MARGIN <= frac <= 1 - ROW_MARGIN):
-            _stamp_by_formulas(codes, b, W, i, xi, yi)
-            top_cells[i] = -1
-            continue
-        k = b + row0 * W + lr[i]
-        top_cells[i] = k
-        if 0 <= row0 <= PATCHES - 4:
-            codes[k] = codes[k + W] = codes[k + 2 * W] = codes[k + 3 * W] = i
-        else:
-            for row in range(max(row0, 0), min(row0 + 4, PATCHES)):
-                codes[k + (row - row0) * W] = i
-    # 3. Scroll.
-    scroll[r, 0] = 1.5 - (yr[0] - EGO_Y)
-    # 4. Safety system.
-    for i in range(N_CARS):
-        k = top_cells[i]
-        if k < 0:  # column (x + 7.5)/20, rows (y - 10*d)/10, floored
-            col = b + math.floor((xr[i] + SAFETY_DX) / 20)
-            ci = _safety(codes, values_r, col + W * math.floor((yr[i] - _SAFETY_DY[0]) / 10),
-                         col + W * math.floor((yr[i] - _SAFETY_DY[1]) / 10),
-                         col + W * math.floor((yr[i] - _SAFETY_DY[2]) / 10),
-                         col + W * math.floor((yr[i] - _SAFETY_DY[3]) / 10), ar[i])
-        elif codes[k - W] == _EMPTY and codes[k - 4 * W] == _EMPTY:
-            ci = 2.0
-        else:  # the 4 rows above the top, in its lane
-            ci = _safety(codes, values_r, k - W, k - 2 * W, k - 3 * W, k - 4 * W, ar[i])
-        cr[i] = ci
-        spr[i] = ci * ar[i]  # (the lane changes below change neither c nor a)
-    # Then each white car in order draws U from v; if U > 0.99 + 0.004*c it draws U' and
-    # tries a lane change, left if U' > 0.5: allowed when it is on its lane and every cell of
-    # column (x + 7.5)/20 + s at rows y/10 + f, f = -3a, -3a + 1, ... while f < 4, is empty
-    # (a lane change reads only the map, so checking it at once is the same).
-    for i in range(n_red, N_CARS):
-        state = _step(state)
-        if state > LANE_CHANGE_STATE and (state - 1) / (_MODULUS - 1) > 0.99 + 0.004 * cr[i]:
-            state = _step(state)
-            s = -1 if (state - 1) / (_MODULUS - 1) > 0.5 else 1
-            if abs(xr[i] - (20 * lr[i] + 4)) < 0.5:
-                col = b + math.floor((xr[i] + SAFETY_DX) / 20 + s)
-                z, f = yr[i] / 10, -3 * ar[i]
-                free = True
-                while f < 4:
-                    if codes[col + W * math.floor(z + f)] != _EMPTY:
-                        free = False
-                        break
-                    f += 1
-                if free:
-                    lr[i] += s
-                    txr[i] = 20.0 * lr[i] + 4
-                    changing = True
-    v[r] = state
-    return changing
-
-
 def _end_frame_road(r, speed, n_red, speed_sums, score_sum):
     """Steps 7 and 10 on road r: the reward's speed sums ``N += c*a`` of the red cars, and the
     score ``O += max(0, c_i*a_i) / n_red`` red car by red car (``Simulation.end_frame``)."""
@@ -261,8 +145,7 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
     from cell (row 0, lane 0) to (row 69, lane 6); sliding, whether a car may be between lanes
     (else the slide is skipped); track_passed, whether to count the cars the ego passed. All
     arrays C-contiguous, updated in place. Returns 1 if a car is between lanes after the
-    frame, 0 if none is, ``NAN_POSITION`` if a y became NaN (then every road has moved and
-    nothing else is done, as in numpy's engine).
+    frame, 0 if none is, ``NAN_POSITION`` if a y became NaN.
 
     Shortcuts, each the same numbers as the formulas (the reasons are ``exact.py``'s and
     ``kernels.py``'s): a car at x == tx (on its lane) has all its columns there; a car whose
@@ -271,54 +154,135 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
     of them; a draw below ``LANE_CHANGE_STATE`` triggers no lane change. (Each saves divisions:
     a frame of 500 roads would make about 170,000 of them by the formulas.)
     """
-    R = x.shape[0]
+    W = width
+    top_cells = np.empty(N_CARS, dtype=np.int64)
+    tops, fracs = np.empty(N_CARS, dtype=np.int64), np.empty(N_CARS)
+    # 2. Move (y -= c*a - scroll) and slide toward the target lane, on every road first: a
+    # NaN stops the frame after this, as in numpy's engine.
     changing = nan = False
+    R = x.shape[0]
     for r in range(R):
-        moving, nan_here = _move_road(r, x, y, tx, speed, scroll, passed, sliding, track_passed)
-        changing |= moving
-        nan |= nan_here
+        e = scroll[r, 0]
+        for i in range(N_CARS):
+            before = y[r, i] >= EGO_Y
+            y[r, i] -= speed[r, i] - e
+            if track_passed and i > 0:
+                now = y[r, i] >= EGO_Y
+                passed[r] += (now and not before) - (before and not now)
+            if sliding and x[r, i] != tx[r, i]:
+                d = tx[r, i] - x[r, i]
+                if abs(d) < LATERAL_STEP:
+                    x[r, i] = tx[r, i]
+                else:
+                    x[r, i] += math.copysign(LATERAL_STEP, d)
+                    changing = True
+            nan |= y[r, i] != y[r, i]  # noqa: PLR0124 (NaN)
     if nan:
         return NAN_POSITION
+    span = road_template.size
     for r in range(R):
-        changing |= _drive_road(r, x, y, lane, tx, a, c, speed, v, scroll, codes, values, base,
-                                width, road_template, n_red)
+        b = base[r]
+        state = v[r]
+        values_r = values[r]
+        # Re-spawn the cars that left the map, in car order (lane, then a white car's gas).
+        for i in range(N_CARS):
+            if not -68.0 <= y[r, i] <= 768.0:
+                state = _step(state)
+                new_lane = math.floor(7 * ((state - 1) / (_MODULUS - 1)))
+                lane[r, i] = new_lane
+                tx[r, i] = 20.0 * new_lane + 4
+                x[r, i] = tx[r, i]
+                if i >= n_red:
+                    state = _step(state)
+                    a[r, i] = 1 + 0.7 * (0.5 * ((state - 1) / (_MODULUS - 1)))
+                y[r, i] = SPAWN_BOTTOM if y[r, i] < -68.0 else SPAWN_TOP
+        # 1.-2. Clear the road and stamp every car in order (a later car's code overwrites an
+        # earlier one's), on the road only. top_cells[i]: car i's top cell in its safety
+        # column, or -1 when its safety cells must come from the formulas.
+        road = codes[b:b + span]
+        for k in range(span):
+            road[k] = road_template[k]
+        xr, yr, lr, txr, ar, cr, spr = x[r], y[r], lane[r], tx[r], a[r], c[r], speed[r]
+        # (first the divisions of all 20 cars, in a loop without branches that the processor
+        # runs several at a time)
+        for i in range(N_CARS):
+            values_r[i + _SLOT] = spr[i]
+            q = yr[i] / 10
+            top = math.floor(q)
+            tops[i] = top
+            fracs[i] = q - top
+        for i in range(N_CARS):
+            xi, yi = xr[i], yr[i]
+            row0, frac = tops[i], fracs[i]
+            if not (xi == txr[i] and ROW_MARGIN <= frac <= 1 - ROW_MARGIN):
+                _stamp_by_formulas(codes, b, W, i, xi, yi)
+                top_cells[i] = -1
+                continue
+            k = b + row0 * W + lr[i]
+            top_cells[i] = k
+            if 0 <= row0 <= PATCHES - 4:
+                codes[k] = codes[k + W] = codes[k + 2 * W] = codes[k + 3 * W] = i
+            else:
+                for row in range(max(row0, 0), min(row0 + 4, PATCHES)):
+                    codes[k + (row - row0) * W] = i
+        # 3. Scroll.
+        scroll[r, 0] = 1.5 - (yr[0] - EGO_Y)
+        # 4. Safety system.
+        for i in range(N_CARS):
+            k = top_cells[i]
+            if k < 0:  # column (x + 7.5)/20, rows (y - 10*d)/10, floored
+                col = b + math.floor((xr[i] + SAFETY_DX) / 20)
+                ci = _safety(codes, values_r, col + W * math.floor((yr[i] - _SAFETY_DY[0]) / 10),
+                             col + W * math.floor((yr[i] - _SAFETY_DY[1]) / 10),
+                             col + W * math.floor((yr[i] - _SAFETY_DY[2]) / 10),
+                             col + W * math.floor((yr[i] - _SAFETY_DY[3]) / 10), ar[i])
+            elif codes[k - W] == _EMPTY and codes[k - 4 * W] == _EMPTY:
+                ci = 2.0
+            else:  # the 4 rows above the top, in its lane
+                ci = _safety(codes, values_r, k - W, k - 2 * W, k - 3 * W, k - 4 * W, ar[i])
+            cr[i] = ci
+            spr[i] = ci * ar[i]  # (the lane changes below change neither c nor a)
+        # Then each white car in order draws U from v; if U > 0.99 + 0.004*c it draws U' and
+        # tries a lane change, left if U' > 0.5: allowed when it is on its lane and every cell
+        # of column (x + 7.5)/20 + s at rows y/10 + f, f = -3a, -3a + 1, ... while f < 4, is
+        # empty (a lane change reads only the map, so checking it at once is the same).
+        for i in range(n_red, N_CARS):
+            state = _step(state)
+            if state > LANE_CHANGE_STATE and (state - 1) / (_MODULUS - 1) > 0.99 + 0.004 * cr[i]:
+                state = _step(state)
+                s = -1 if (state - 1) / (_MODULUS - 1) > 0.5 else 1
+                if abs(xr[i] - (20 * lr[i] + 4)) < 0.5:
+                    col = b + math.floor((xr[i] + SAFETY_DX) / 20 + s)
+                    z, f = yr[i] / 10, -3 * ar[i]
+                    free = True
+                    while f < 4:
+                        if codes[col + W * math.floor(z + f)] != _EMPTY:
+                            free = False
+                            break
+                        f += 1
+                    if free:
+                        lr[i] += s
+                        txr[i] = 20.0 * lr[i] + 4
+                        changing = True
+        v[r] = state
     return 1 if changing else 0
 
 
 def _frames_loop(frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
-                 width, road_template, n_red, sliding, track_passed, speed_sums, score_sum,
-                 by_road):
+                 width, road_template, n_red, sliding, track_passed, speed_sums, score_sum):
     """``frames`` frames in which nobody decides: each ``_drive_loop`` (the same arguments),
     then the speed sums (``speed_sums`` (R, n_red)) and the score (``score_sum`` (R,)).
     Returns the number of frames done and the last status (it stops at ``NAN_POSITION``,
-    before that frame's sums).
-
-    ``by_road``: run all the frames of one road, then the next (the roads are independent, and
-    one road's state then stays in the processor's nearest cache). Only when no position can
-    become NaN in these frames (see ``Simulation._plain_frames_compiled``): the frame-major
-    order is what keeps the state at a NaN that of numpy's engine.
-    """
-    R = x.shape[0]
-    if not by_road:
-        status = 1 if sliding else 0
-        for f in range(frames):
-            status = _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values,
-                                 base, width, road_template, n_red, status == 1, track_passed)
-            if status == NAN_POSITION:
-                return f, status
-            for r in range(R):
-                _end_frame_road(r, speed, n_red, speed_sums, score_sum)
-        return frames, status
-    changing = False
-    for r in range(R):
-        moving = sliding  # (whether this road may have a car between lanes)
-        for _ in range(frames):
-            moving, _nan = _move_road(r, x, y, tx, speed, scroll, passed, moving, track_passed)
-            moving |= _drive_road(r, x, y, lane, tx, a, c, speed, v, scroll, codes, values,
-                                  base, width, road_template, n_red)
+    before that frame's sums)."""
+    status = 1 if sliding else 0
+    for f in range(frames):
+        status = _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                             width, road_template, n_red, status == 1, track_passed)
+        if status == NAN_POSITION:
+            return f, status
+        for r in range(x.shape[0]):
             _end_frame_road(r, speed, n_red, speed_sums, score_sum)
-        changing |= moving
-    return frames, 1 if changing else 0
+    return frames, status
 
 
 def _place_loop(uniforms, lane, y):
@@ -355,43 +319,104 @@ def _place_loop(uniforms, lane, y):
                     last -= 1
 
 
+# The functions called per car or per road are inlined into their callers (numba compiles
+# every function apart, and a call costs about as much as a car's work); the rest are compiled
+# once and called.
+_INLINED = ("_step", "_minimum", "_bound", "_safety", "_stamp_by_formulas", "_end_frame_road")
+_CALLED = ("_drive_loop", "_frames_loop", "_place_loop")
+
+
+def _rules_key() -> int:
+    """A number that changes with the value of any constant the loops use. numba compiles a
+    global into the machine code as a constant, and checks its cache only against this file;
+    the compiled entry points are closures over this number, which numba's cache key includes,
+    so a constant changed in ``config.py`` compiles them anew instead of loading machine code
+    made with the old value."""
+    rules = (EGO_BLOCK_PATCH, EGO_Y, LANE_CHANGE_STATE, LANES, LATERAL_STEP, ROW_MARGIN, N_CARS,
+             PATCHES, SAFETY_CAP, SAFETY_DX, SAFETY_DY, SAMPLE_DX, SAMPLE_DY, tuple(SPAWN_BLOCK),
+             SPAWN_BOTTOM, SPAWN_TOP, _EMPTY, _SLOT, _MULTIPLIER, _MODULUS, NAN_POSITION)
+    return int(hashlib.sha256(repr(rules).encode()).hexdigest()[:15], 16)
+
+
 def _compile():
-    """Compile the loops with numba. The helpers are compiled first and take the place of
-    their Python versions in this module, where the loops find them (inlined into them)."""
+    """numba's machine code for ``_drive_loop``, ``_frames_loop`` and ``_place_loop``: the
+    functions are made numba's first and take the place of their Python versions in this
+    module (where their callers find them), then one cached entry point for each loop."""
     import numba
 
     g = globals()
-    for name in ("_step", "_minimum", "_stamp_by_formulas", "_bound", "_safety", "_move_road",
-                 "_drive_road", "_end_frame_road"):
-        g[name] = numba.njit(inline="always", error_model="numpy", cache=True)(g[name])
-    loop = numba.njit(error_model="numpy", cache=True, nogil=True)
-    g["_drive_loop"] = loop(_drive_loop)
-    return g["_drive_loop"], loop(_frames_loop), loop(_place_loop)
+    for name in _INLINED + _CALLED:
+        if not isinstance(g[name], numba.core.dispatcher.Dispatcher):  # (not yet compiled)
+            options = {"inline": "always"} if name in _INLINED else {"nogil": True}
+            g[name] = numba.njit(error_model="numpy", **options)(g[name])
+    key = _rules_key()
+
+    def drive_entry(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base, width,
+                    road_template, n_red, sliding, track_passed):
+        key  # noqa: B018 (in the closure, so in numba's cache key: see _rules_key)
+        return _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                           width, road_template, n_red, sliding, track_passed)
+
+    def frames_entry(*args):
+        key  # noqa: B018
+        return _frames_loop(*args)
+
+    def place_entry(*args):
+        key  # noqa: B018
+        return _place_loop(*args)
+
+    entries = (drive_entry, frames_entry, place_entry)
+    try:
+        return tuple(numba.njit(error_model="numpy", nogil=True, cache=True)(f) for f in entries)
+    except RuntimeError:  # nowhere to cache (the package folder and ~/.cache read-only)
+        return tuple(numba.njit(error_model="numpy", nogil=True)(f) for f in entries)
 
 
-_compiled = None
+def drive(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base, width,
+          road_template, n_red, sliding, track_passed):
+    """Steps 1-4 and ``speed = c*a`` on every road: ``_drive_loop``, compiled at the first
+    call of this module's loops."""
+    return _loops()[0](x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                       width, road_template, n_red, sliding, track_passed)
 
 
-def drive(*args):
-    """Steps 1-4 and ``speed = c*a`` on every road (the arguments and result of
-    ``_drive_loop``), compiled at the first call."""
-    return _loops()[0](*args)
+def plain_frames(frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
+                 width, road_template, n_red, sliding, track_passed, speed_sums, score_sum):
+    """Frames in which nobody decides: ``_frames_loop``, compiled at the first call of this
+    module's loops."""
+    return _loops()[1](frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values,
+                       base, width, road_template, n_red, sliding, track_passed, speed_sums,
+                       score_sum)
 
 
-def plain_frames(*args):
-    """Frames in which nobody decides (the arguments and result of ``_frames_loop``), compiled
-    at the first call."""
-    return _loops()[1](*args)
+def place(uniforms, lane, y):
+    """The start positions of cars 1..19: ``_place_loop``, compiled at the first call of this
+    module's loops."""
+    return _loops()[2](uniforms, lane, y)
 
 
-def place(*args):
-    """The start positions of cars 1..19 (the arguments of ``_place_loop``), compiled at the
-    first call."""
-    return _loops()[2](*args)
+_compiled = None  # (drive, plain_frames, place) entry points, once compiled
+_compiling = threading.Lock()  # (two threads starting at once compile once)
 
 
 def _loops():
     global _compiled
     if _compiled is None:
-        _compiled = _compile()
+        with _compiling:
+            if _compiled is None:
+                _compiled = _compile()
     return _compiled
+
+
+@functools.cache
+def unavailable() -> str | None:
+    """Why the compiled engine cannot be used here (numba is not installed, or does not
+    import: say, a numpy newer than it supports), or None if it can. Imports numba (about half
+    a second) the first time."""
+    if importlib.util.find_spec("numba") is None:
+        return "numba is not installed"
+    try:
+        import numba  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 (numba raises ImportError, or others, on import)
+        return f"numba does not import: {type(exc).__name__}: {str(exc).splitlines()[0][:200]}"
+    return None

@@ -92,20 +92,21 @@ FEW_REQUESTS = 48
 
 
 def default_engine() -> str:
-    """The engine a new ``Simulation`` uses: "compiled" when numba is installed, else "numpy"
-    (both give the same numbers bit for bit); the environment variable
+    """The engine a new ``Simulation`` uses: "compiled" when numba is installed and imports,
+    else "numpy" (both give the same numbers bit for bit); the environment variable
     ``COURSEKIT_DEEPTRAFFIC_ENGINE`` (numpy or compiled) chooses one."""
     chosen = os.environ.get("COURSEKIT_DEEPTRAFFIC_ENGINE", "")
     if chosen:
         return _check_engine(chosen, "COURSEKIT_DEEPTRAFFIC_ENGINE")
-    return "compiled" if compiled.AVAILABLE else "numpy"
+    return "numpy" if compiled.unavailable() else "compiled"
 
 
 def _check_engine(engine, what="engine") -> str:
     if engine not in ENGINES:
         raise ValueError(f"{what} must be one of {', '.join(ENGINES)}, got {engine!r}")
-    if engine == "compiled" and not compiled.AVAILABLE:
-        raise ValueError(f"{what} 'compiled' needs numba: pip install 'coursekit[fast]'")
+    if engine == "compiled" and compiled.unavailable():
+        raise ValueError(f"{what} 'compiled' needs numba ({compiled.unavailable()}): "
+                         "pip install 'coursekit[fast]'")
     return engine
 
 
@@ -149,7 +150,7 @@ class Simulation:
         self.red = np.arange(N_CARS) < self.n_red
         self.white_cars = np.arange(self.n_red, N_CARS)
         self._roads = np.arange(R)
-        self.engine = default_engine() if engine is None else _check_engine(engine)
+        self.engine = default_engine() if engine is None else engine
         self.map = RoadMaps(R, config)
         self._map_base = self.map.base.astype(np.int64)  # (for the compiled engine)
         self._lane_change_draws = LaneChangeDraws(R, len(self.white_cars))
@@ -161,6 +162,15 @@ class Simulation:
         self._in_cols = np.arange(-L, L + 1, dtype=np.float64)
         self.frames_done = 0
         self._ready = False
+
+    @property
+    def engine(self) -> str:
+        """How steps 1-4 of a frame are computed: one of ``ENGINES`` (settable)."""
+        return self._engine
+
+    @engine.setter
+    def engine(self, engine: str) -> None:
+        self._engine = _check_engine(engine)
 
     # ------------------------------------------------------------------------------------------
     # Reset
@@ -350,13 +360,8 @@ class Simulation:
         for name in ("speed_sums", "score_sum"):
             if not getattr(self, name).flags.c_contiguous:
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)))
-        # Road by road is faster, but at a NaN it would leave the roads at different frames;
-        # a position becomes NaN only after a safety factor 0/0 (a car stopped in a cell and a
-        # gas of exactly 0: only a red car's can be, white cars have 1 to 1.35), so road by
-        # road unless a red car's gas is 0 or a speed is already NaN.
-        by_road = not ((self.a[:, :self.n_red] == 0).any() or np.isnan(self.speed).any())
         done, status = compiled.plain_frames(frames, *self._compiled_state(), self.speed_sums,
-                                             self.score_sum, by_road)
+                                             self.score_sum)
         self.frames_done += done
         if status == compiled.NAN_POSITION:
             raise FloatingPointError(NAN_POSITION_ERROR)
