@@ -2,6 +2,10 @@
 and the two engines of ``Simulation.drive`` (numpy, compiled) against each other."""
 
 import json
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +22,11 @@ FIXTURES = Path(__file__).parent / "fixtures" / "deeptraffic"
 NO_ACTION = lambda inputs: np.zeros(len(inputs), dtype=int)
 
 
-@pytest.fixture(params=sim_module.ENGINES)
+NEEDS_NUMBA = pytest.mark.skipif(bool(compiled.unavailable()),
+                                 reason=f"{compiled.unavailable()} (coursekit[fast])")
+
+
+@pytest.fixture(params=["numpy", pytest.param("compiled", marks=NEEDS_NUMBA)])
 def engine(request):
     """Each engine of ``Simulation.drive`` in turn (the game's rules hold in both)."""
     return request.param
@@ -386,6 +394,7 @@ def test_the_compiled_engine_is_installed_where_the_suite_runs():
     assert sim_module.default_engine() in ("compiled", "numpy")
 
 
+@NEEDS_NUMBA
 @pytest.mark.parametrize("n_roads, config", [
     (1, {}), (3, {"other_agents": 3, "lanes_side": 2, "patches_ahead": 5, "patches_behind": 4}),
     (40, {}), (40, {"other_agents": 9, "lanes_side": 3, "patches_ahead": 30,
@@ -393,9 +402,8 @@ def test_the_compiled_engine_is_installed_where_the_suite_runs():
     (300, {"other_agents": 1}),
 ], ids=["1-road", "3-roads-agents", "40-roads", "40-roads-widest", "300-roads"])
 def test_the_engines_give_the_same_game_bit_for_bit(n_roads, config):
-    # Random actions (lane changes, gas up and down to 0, at which the safety system divides
-    # by zero) and the count of passed cars; every state array, the map and the learning
-    # inputs after every frame.
+    # Random actions (lane changes, gas up and down) and the count of passed cars; every state
+    # array, the map and the learning inputs after every frame.
     frames = 1500 if n_roads < 300 else 300
     sims = [fresh(n_roads, seed=7, engine=e, **config) for e in ("numpy", "compiled")]
     for sim in sims:
@@ -411,11 +419,49 @@ def test_the_engines_give_the_same_game_bit_for_bit(n_roads, config):
     assert changing.any() or n_roads == 1
 
 
+@NEEDS_NUMBA
+@pytest.mark.parametrize("n_roads", [3, 30])
+def test_the_engines_agree_where_the_game_divides_by_zero_and_rows_are_whole(n_roads):
+    # The red cars' gas walks down to 0 and below (a policy that mostly brakes, from a gas of
+    # 0.1: the safety system's v/a with a = 0, a hair above or below, -0.0 speeds, the NaN
+    # error), and cars are put where their move ends on a whole row or within ROW_MARGIN of
+    # one (the stamps and safety cells by the original's formulas).
+    config = {"other_agents": 3}
+    sims = [fresh(n_roads, seed=11, engine=e, **config) for e in ("numpy", "compiled")]
+    picks = [np.random.default_rng(2) for _ in sims]
+    moves = [np.random.default_rng(3) for _ in sims]
+    for sim in sims:
+        sim.a[:, :sim.n_red] = 0.1
+    errors, zero_gas = [], 0
+    with np.errstate(all="ignore"):
+        for frame in range(1200):
+            for sim, pick, move in zip(sims, picks, moves):
+                for _ in range(3):  # land cars on row k (+ a hair) after this frame's move
+                    road, car = int(move.integers(n_roads)), int(move.integers(1, 20))
+                    eps = (0.0, 1e-8, -1e-8, 5e-15, -5e-15, 3e-8)[int(move.integers(6))]
+                    sim.y[road, car] = (10.0 * int(move.integers(-7, 77)) + eps
+                                        + (sim.speed[road, car] - sim.scroll[road, 0]))
+                try:
+                    sim.frame(lambda x, p=pick: p.choice(5, len(x), p=[.1, .15, .55, .1, .1]))
+                except FloatingPointError as exc:
+                    errors.append((frame, str(exc)))
+            assert_same_state(*sims, frame)
+            zero_gas += int((sims[0].a[:, :sims[0].n_red] <= 0).sum())
+            if len(errors) == 2 * len(sims):  # (two errors each: the game is over)
+                break
+    assert zero_gas > 0, "no red car's gas reached 0"
+    assert errors[::2] == errors[1::2]  # the same errors at the same frames
+
+
+@NEEDS_NUMBA
 def test_the_engines_agree_on_views_and_replaced_arrays():
     # Someone may set a state array to a view or another array: both engines read it as it is.
     sims = [fresh(30, seed=2, engine=e) for e in ("numpy", "compiled")]
     for sim in sims:
         sim.frame(NO_ACTION)
+        wide = np.zeros((30, 40))
+        wide[:, ::2] = sim.y
+        sim.y = wide[:, ::2]  # a strided view
         sim.c = np.asfortranarray(sim.c)  # not C-contiguous
         sim.a = sim.a.copy()
         sim.a[:, 0] = 1.3
@@ -423,6 +469,65 @@ def test_the_engines_agree_on_views_and_replaced_arrays():
         assert_same_state(*sims, frame)
 
 
+def test_compiled_minimum_is_numpys():
+    # The compiled safety system takes numpy's minimum: a NaN if either is one, and on a tie of
+    # 0.0 and -0.0 the second (bit for bit: the safety factor's sign of zero).
+    values = [0.0, -0.0, 1.0, -1.0, np.inf, np.nan, 5e-324]
+    for p in values:
+        for q in values:
+            expected = np.minimum(np.float64(p), np.float64(q))
+            got = np.float64(compiled._minimum.py_func(p, q) if hasattr(compiled._minimum, "py_func")
+                             else compiled._minimum(p, q))
+            assert got.tobytes() == expected.tobytes() or (np.isnan(got) and np.isnan(expected)), (p, q)
+
+
+@NEEDS_NUMBA
+def test_the_compiled_entry_points_are_keyed_on_the_rules(monkeypatch):
+    # numba caches machine code with the constants in it and checks only compiled.py: the
+    # entry points' cache key holds a digest of every constant, which changes with any of them.
+    key = compiled._rules_key()
+    for name in ("LATERAL_STEP", "ROW_MARGIN", "SPAWN_TOP", "LANE_CHANGE_STATE", "EGO_Y"):
+        with monkeypatch.context() as patch:
+            patch.setattr(compiled, name, getattr(compiled, name) + 1)
+            assert compiled._rules_key() != key, name
+    assert compiled._rules_key() == key
+
+
+@NEEDS_NUMBA
+def test_the_compiled_engine_starts_in_threads_and_where_nothing_is_writable(tmp_path):
+    # Four threads driving their first frames at once compile once (under a lock); with the
+    # package folder and the home read-only numba has nowhere to cache, and compiles anyway.
+    script = tmp_path / "threads.py"
+    script.write_text(
+        "import threading, numpy as np\n"
+        "from coursekit.deeptraffic.sim import Simulation\n"
+        "errors = []\n"
+        "def run():\n"
+        "    try:\n"
+        "        sim = Simulation(4, engine='compiled')\n"
+        "        sim.reset(np.arange(1, 5), np.random.default_rng(0).random((4, 40)))\n"
+        "        sim.run(lambda x: np.zeros(len(x), dtype=int), 40)\n"
+        "    except Exception as exc:\n"
+        "        errors.append(repr(exc))\n"
+        "threads = [threading.Thread(target=run) for _ in range(4)]\n"
+        "[t.start() for t in threads]; [t.join() for t in threads]\n"
+        "print('errors', errors)\n")
+    env = {k: v for k, v in os.environ.items() if k != "COURSEKIT_DEEPTRAFFIC_ENGINE"}
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert done.stdout.strip() == "errors []", done.stdout + done.stderr[-2000:]
+    if shutil.which("bwrap") is None:
+        pytest.skip("bubblewrap is not installed: the read-only case is not run")
+    read_only = ["bwrap", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc",
+                 "--setenv", "HOME", "/nonexistent", "--unsetenv", "NUMBA_CACHE_DIR"]
+    done = subprocess.run(read_only + [sys.executable, str(script)], capture_output=True,
+                          text=True, env=env, timeout=300)
+    if "bwrap:" in done.stderr and done.returncode:
+        pytest.skip(f"bubblewrap does not work here: {done.stderr.strip()[:200]}")
+    assert done.stdout.strip() == "errors []", done.stdout + done.stderr[-2000:]
+
+
+@NEEDS_NUMBA
 @pytest.mark.parametrize("advance", ["frame", "run"])
 def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan(advance):
     # The ego's gas at exactly 0 behind a stopped car: its safety factor is 0/0 = NaN, and
@@ -435,14 +540,14 @@ def test_the_engines_stop_with_the_same_error_when_a_position_becomes_nan(advanc
         sim.lane[0, 5], sim.y[0, 5] = 3, sim.y[0, 0] - 25  # 2 patches ahead, same lane
         sim.speed[0, 5] = 0.0  # stopped (the value its stamp holds this frame)
         sim.a[0, 0] = 0.0
-        with np.errstate(invalid="ignore"):
-            with pytest.raises(FloatingPointError, match="position became NaN"):
-                if advance == "run":
-                    sim.run(NO_ACTION, 10)
-                else:
-                    sim.frame(NO_ACTION)
-                    assert np.isnan(sim.c[0, 0])
-                    sim.frame(NO_ACTION)
+        with np.errstate(invalid="ignore"), \
+                pytest.raises(FloatingPointError, match="position became NaN"):
+            if advance == "run":
+                sim.run(NO_ACTION, 10)
+            else:
+                sim.frame(NO_ACTION)
+                assert np.isnan(sim.c[0, 0])
+                sim.frame(NO_ACTION)
         assert sim.frames_done == 2  # the frame that failed is not counted
     assert NAN_POSITION_ERROR.startswith("a car's position became NaN")
     assert_same_state(*sims, "after the error")
@@ -467,6 +572,7 @@ def test_choosing_an_engine(monkeypatch):
         sim.engine = "Compiled"
 
 
+@NEEDS_NUMBA
 @pytest.mark.parametrize("n_roads", [1, 7, 300])
 def test_the_engines_place_the_cars_alike(n_roads):
     # The placement's quirks (a missing entry deletes the last one) over many seeds, some

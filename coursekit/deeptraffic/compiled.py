@@ -41,16 +41,15 @@ import threading
 import numpy as np
 
 from coursekit.deeptraffic import rng
-from coursekit.deeptraffic.kernels import EMPTY, OFF_MAP
 from coursekit.deeptraffic.config import (
     EGO_BLOCK_PATCH,
     EGO_Y,
     LANE_CHANGE_STATE,
     LANES,
     LATERAL_STEP,
-    ROW_MARGIN,
     N_CARS,
     PATCHES,
+    ROW_MARGIN,
     SAFETY_CAP,
     SAFETY_DX,
     SAFETY_DY,
@@ -60,6 +59,7 @@ from coursekit.deeptraffic.config import (
     SPAWN_BOTTOM,
     SPAWN_TOP,
 )
+from coursekit.deeptraffic.kernels import EMPTY, OFF_MAP
 
 __all__ = ["NAN_POSITION", "drive", "place", "plain_frames", "unavailable"]
 
@@ -92,7 +92,7 @@ def _minimum(p: float, q: float) -> float:
         return p
     if q != q:  # noqa: PLR0124
         return q
-    return p if p < q else q
+    return p if p < q else q  # noqa: FURB136 (spelled out: numpy's tie of 0.0 and -0.0)
 
 
 def _stamp_by_formulas(codes, b, W, car, x, y):
@@ -176,7 +176,7 @@ def _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, b
                 else:
                     x[r, i] += math.copysign(LATERAL_STEP, d)
                     changing = True
-            nan |= y[r, i] != y[r, i]  # noqa: PLR0124 (NaN)
+            nan |= y[r, i] != y[r, i]  # (NaN)
     if nan:
         return NAN_POSITION
     span = road_template.size
@@ -327,14 +327,16 @@ _CALLED = ("_drive_loop", "_frames_loop", "_place_loop")
 
 
 def _rules_key() -> int:
-    """A number that changes with the value of any constant the loops use. numba compiles a
-    global into the machine code as a constant, and checks its cache only against this file;
-    the compiled entry points are closures over this number, which numba's cache key includes,
-    so a constant changed in ``config.py`` compiles them anew instead of loading machine code
-    made with the old value."""
-    rules = (EGO_BLOCK_PATCH, EGO_Y, LANE_CHANGE_STATE, LANES, LATERAL_STEP, ROW_MARGIN, N_CARS,
-             PATCHES, SAFETY_CAP, SAFETY_DX, SAFETY_DY, SAMPLE_DX, SAMPLE_DY, tuple(SPAWN_BLOCK),
-             SPAWN_BOTTOM, SPAWN_TOP, _EMPTY, _SLOT, _MULTIPLIER, _MODULUS, NAN_POSITION)
+    """A number that changes with the value of any constant the loops use: this module's
+    numbers, tuples and arrays (its own and those imported from ``config.py``, ``rng.py`` and
+    ``kernels.py``). numba compiles a global into the machine code as a constant, and checks
+    its cache only against this file; the compiled entry points are closures over this number,
+    which numba's cache key includes, so a constant changed in ``config.py`` compiles them anew
+    instead of loading machine code made with the old value."""
+    rules = sorted((name, repr(value.tolist() if isinstance(value, np.ndarray) else value))
+                   for name, value in globals().items()
+                   if isinstance(value, (int, float, tuple, range, np.ndarray))
+                   and not name.startswith("__"))
     return int(hashlib.sha256(repr(rules).encode()).hexdigest()[:15], 16)
 
 

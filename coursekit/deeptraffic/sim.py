@@ -79,8 +79,17 @@ from coursekit.deeptraffic.kernels import (
     RoadMaps,
 )
 
-__all__ = ["ENGINES", "EGO_AGAIN", "EGO_X", "EGO_Y", "EMPTY", "OFF_MAP", "Simulation",
-           "check_actions", "default_engine"]
+__all__ = [
+    "EGO_AGAIN",
+    "EGO_X",
+    "EGO_Y",
+    "EMPTY",
+    "ENGINES",
+    "OFF_MAP",
+    "Simulation",
+    "check_actions",
+    "default_engine",
+]
 
 # "numpy": steps 1-4 of a frame as whole-array numpy calls (kernels.py); "compiled": the same
 # rules as one compiled loop per road (compiled.py, needs numba: coursekit[fast]).
