@@ -164,13 +164,13 @@ def main(argv=None) -> int:
     parser.add_argument("--baseline", metavar="DIR",
                         help="also time the coursekit package in DIR (before/after)")
     parser.add_argument("--repeat", type=int, default=1, metavar="N",
-                        help="with --baseline: measure both N times, alternating; keep the best")
-    parser.add_argument("--simulation-chains", action="store_true",
+                        help="measure every copy and engine N times, alternating; keep the best")
+    parser.add_argument("--simulation-chains", "--numpy-chains", action="store_true",
                         help="run the exact check on Simulation (the many-policy engine)")
     parser.add_argument("--speeds-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     quick = args.quick
-    if args.speeds_json:  # the baseline subprocess
+    if args.speeds_json:  # a subprocess measuring one copy and engine
         print(json.dumps(speeds(quick)))
         return 0
     runs, frames = (10, 300) if quick else (500, 2000)

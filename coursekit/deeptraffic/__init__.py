@@ -12,6 +12,7 @@ Modules (read in this order)
              original runs them, and the engine of exact mode
 ``sim``      the same game, frame by frame, on many roads at once (``Simulation``)
 ``kernels``  ``sim``'s speed layer: the roads' occupancy map, stamping, the safety system
+``compiled`` the same steps as one loop per road compiled by numba (``sim``'s other engine)
 ``policy``   constant policies, callables and ConvNetJS networks (``from_convnetjs``)
 ``evaluate`` the original evaluation, ``mode="exact"`` (run for run) or ``"fast"``
 ``decisions`` the decision-level step API for learners (``DecisionSim``)

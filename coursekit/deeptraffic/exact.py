@@ -3,7 +3,9 @@
 This module is the specification of the game: ``ExactRoad.frame`` runs the original's frame
 (MIT 6.S094 DeepTraffic, 2018 site code; the reference ``deeptraffic.md``, "One frame") step by
 step, car by car, in Python floats. ``sim.Simulation`` runs the same rules on many roads at once
-with numpy (its speed layer is ``kernels.py``); the constants both use are in ``config.py``.
+(with numpy, its speed layer ``kernels.py``, or compiled by numba, ``compiled.py``); the
+constants all of them use are in ``config.py``. Exact mode runs on this module when numba is
+not installed (``evaluate.py``).
 
 Why two implementations
 -----------------------
@@ -13,8 +15,9 @@ and a frame of ``Simulation`` makes about a hundred of them; the same frame writ
 over Python floats does the arithmetic directly and is several times faster. Python floats are
 IEEE double precision like numpy's float64 (and the original's JavaScript numbers), and every
 formula here is written as in ``sim.py``, operation for operation, so both give the same
-numbers bit for bit. ``tests/test_deeptraffic_exact.py`` runs the two side by side and compares
-every car's position, gas, safety factor and lane after every frame.
+numbers bit for bit. ``tests/test_deeptraffic_exact.py`` runs this module and ``Simulation``
+(each of its engines) side by side and compares every car's position, gas, safety factor and
+lane after every frame.
 
 What differs from ``Simulation`` is only representation:
 

@@ -3,7 +3,7 @@
 ``sim.py`` states the game's frame in the order the original runs it; this module holds the
 numpy kernels that make one step of that frame cheap on hundreds of roads at once. Each kernel
 says which rule it implements; the rule itself, in plain Python on one road, is in
-``exact.py`` (the specification), and ``tests/test_deeptraffic_exact.py`` checks both engines
+``exact.py`` (the specification), and ``tests/test_deeptraffic_exact.py`` checks both
 against each other frame by frame and against the original game run for run.
 
 The map (``RoadMaps``)

@@ -1,10 +1,11 @@
-"""The DeepTraffic game, frame by frame, on many roads at once (numpy, float64).
+"""The DeepTraffic game, frame by frame, on many roads at once (float64).
 
 This is a port of the MIT 6.S094 DeepTraffic game (2018 "v2.0" site code). The rules are those
 of ``exact.py``, the game on one road in plain Python (the specification); ``Simulation`` runs
 them on ``n_roads`` independent roads together: every array has a leading road axis, and one
-call of ``frame`` advances all of them (the only Python loops are over the at most 20 cars, a
-handful of map rows, or the few cars that re-spawn in a frame, never over all roads). With the
+call of ``frame`` advances all of them (in numpy's engine the only Python loops are over the
+at most 20 cars, a handful of map rows, or the few cars that re-spawn in a frame, never over
+all roads). With the
 same random streams both give the same positions, bit for bit, and the same per-run scores.
 The numpy kernels that make the map and the safety system cheap on many roads are in
 ``kernels.py``; this module keeps the frame in the order the original runs it.
@@ -14,7 +15,10 @@ Two engines compute steps 1-4 (``ENGINES``; ``Simulation(engine=...)``, by defau
 as one loop per road compiled by numba (``compiled.py``, ``pip install 'coursekit[fast]'``),
 which also runs the frames nobody decides in (``run``) and the placement without Python in
 between. Both give the same numbers bit for bit; the compiled one is the faster, several
-times on a few roads, where numpy's cost per call dominates.
+times on a few roads, where numpy's cost per call dominates. (The same numbers, not the same
+warnings: numpy's floating-point warnings and ``numpy.errstate`` concern numpy's engine only.
+Give a simulation C-contiguous state arrays: the compiled engine replaces any other by a
+contiguous copy, so a view assigned to ``sim.y`` stops following it.)
 
 How one frame goes (the original's order)
 -----------------------------------------
