@@ -495,8 +495,9 @@ def test_the_compiled_entry_points_are_keyed_on_the_rules(monkeypatch):
 
 @NEEDS_NUMBA
 def test_the_compiled_engine_starts_in_threads_and_where_nothing_is_writable(tmp_path):
-    # Four threads driving their first frames at once compile once (under a lock); with the
-    # package folder and the home read-only numba has nowhere to cache, and compiles anyway.
+    # Four threads driving their first frames at once compile once (under a lock), here with
+    # the package folder and the home read-only, so that numba has nowhere to cache and
+    # compiles anyway (one compile: the test's cost).
     script = tmp_path / "threads.py"
     script.write_text(
         "import threading, numpy as np\n"
@@ -513,17 +514,12 @@ def test_the_compiled_engine_starts_in_threads_and_where_nothing_is_writable(tmp
         "[t.start() for t in threads]; [t.join() for t in threads]\n"
         "print('errors', errors)\n")
     env = {k: v for k, v in os.environ.items() if k != "COURSEKIT_DEEPTRAFFIC_ENGINE"}
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          env=env, timeout=300)
-    assert done.stdout.strip() == "errors []", done.stdout + done.stderr[-2000:]
-    if shutil.which("bwrap") is None:
-        pytest.skip("bubblewrap is not installed: the read-only case is not run")
-    read_only = ["bwrap", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc",
-                 "--setenv", "HOME", "/nonexistent", "--unsetenv", "NUMBA_CACHE_DIR"]
-    done = subprocess.run(read_only + [sys.executable, str(script)], capture_output=True,
-                          text=True, env=env, timeout=300)
-    if "bwrap:" in done.stderr and done.returncode:
-        pytest.skip(f"bubblewrap does not work here: {done.stderr.strip()[:200]}")
+    command = [sys.executable, str(script)]
+    if shutil.which("bwrap") is not None:  # (without it: threads only, numba's cache as it is)
+        command = ["bwrap", "--ro-bind", "/", "/", "--dev", "/dev", "--proc", "/proc",
+                   "--setenv", "HOME", "/nonexistent", "--unsetenv", "NUMBA_CACHE_DIR"] + command
+    done = subprocess.run(command, capture_output=True, text=True, env=env, timeout=600,
+                          check=False)
     assert done.stdout.strip() == "errors []", done.stdout + done.stderr[-2000:]
 
 

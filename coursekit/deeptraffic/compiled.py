@@ -63,7 +63,7 @@ from coursekit.deeptraffic.config import (
 )
 from coursekit.deeptraffic.kernels import EMPTY, OFF_MAP
 
-__all__ = ["NAN_POSITION", "drive", "place", "plain_frames", "unavailable"]
+__all__ = ["NAN_POSITION", "drive", "place", "plain_frames", "prepare", "unavailable"]
 
 # (numba is imported by ``unavailable`` and the first call of a loop, not here: a program that
 # never drives a road, a grader's process say, should not pay its half second.)
@@ -397,6 +397,18 @@ def place(uniforms, lane, y):
     """The start positions of cars 1..19: ``_place_loop``, compiled at the first call of this
     module's loops."""
     return _loops()[2](uniforms, lane, y)
+
+
+def prepare() -> None:
+    """Compile the loops now (or load them from numba's cache), not at the first frame: a
+    program about to start processes that all drive roads (a test suite's workers, say) pays
+    for one compile instead of one each. (numba compiles a loop at its first call, for the
+    types it is called with: so a short run of a road, which calls each.)"""
+    from coursekit.deeptraffic.sim import Simulation  # (sim imports this module)
+
+    sim = Simulation(1, engine="compiled")
+    sim.reset([1], np.full((1, 2 * N_CARS), 0.5))
+    sim.run(lambda inputs: np.zeros(len(inputs), dtype=np.int64), 2)
 
 
 _compiled = None  # (drive, plain_frames, place) entry points, once compiled
