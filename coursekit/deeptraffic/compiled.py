@@ -38,6 +38,7 @@ import functools
 import hashlib
 import importlib.util
 import math
+import signal
 import threading
 
 import numpy as np
@@ -342,10 +343,21 @@ def _rules_key() -> int:
     return int(hashlib.sha256(repr(rules).encode()).hexdigest()[:15], 16)
 
 
+def _signatures(numba):
+    """The argument types of the three entry points (``Simulation`` passes these; compiling for
+    them up front means no compile happens later, in the middle of a run)."""
+    t = numba.types
+    f2, i2, f1, i1, b1 = t.float64[:, ::1], t.int64[:, ::1], t.float64[::1], t.int64[::1], t.int8[::1]
+    drive = (f2, f2, i2, f2, f2, f2, f2, i1, f2, i1, b1, f2, i1, t.int64, b1, t.int64, t.boolean,
+             t.boolean)
+    return drive, (t.int64, *drive, f2, f1), (f2, i2, f2)
+
+
 def _compile():
     """numba's machine code for ``_drive_loop``, ``_frames_loop`` and ``_place_loop``: the
     functions are made numba's first and take the place of their Python versions in this
-    module (where their callers find them), then one cached entry point for each loop."""
+    module (where their callers find them), then one cached entry point for each loop,
+    compiled now for ``_signatures``."""
     import numba
 
     g = globals()
@@ -361,19 +373,25 @@ def _compile():
         return _drive_loop(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base,
                            width, road_template, n_red, sliding, track_passed)
 
-    def frames_entry(*args):
+    def frames_entry(frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values,
+                     base, width, road_template, n_red, sliding, track_passed, speed_sums,
+                     score_sum):
         key  # noqa: B018
-        return _frames_loop(*args)
+        return _frames_loop(frames, x, y, lane, tx, a, c, speed, v, scroll, passed, codes,
+                            values, base, width, road_template, n_red, sliding, track_passed,
+                            speed_sums, score_sum)
 
-    def place_entry(*args):
+    def place_entry(uniforms, lane, y):
         key  # noqa: B018
-        return _place_loop(*args)
+        return _place_loop(uniforms, lane, y)
 
-    entries = (drive_entry, frames_entry, place_entry)
+    entries = zip((drive_entry, frames_entry, place_entry), _signatures(numba))
     try:
-        return tuple(numba.njit(error_model="numpy", nogil=True, cache=True)(f) for f in entries)
+        return tuple(numba.njit([sig], error_model="numpy", nogil=True, cache=True)(f)
+                     for f, sig in entries)
     except RuntimeError:  # nowhere to cache (the package folder and ~/.cache read-only)
-        return tuple(numba.njit(error_model="numpy", nogil=True)(f) for f in entries)
+        return tuple(numba.njit([sig], error_model="numpy", nogil=True)(f) for f, sig in
+                     zip((drive_entry, frames_entry, place_entry), _signatures(numba)))
 
 
 def drive(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base, width,
@@ -402,17 +420,19 @@ def place(uniforms, lane, y):
 def prepare() -> None:
     """Compile the loops now (or load them from numba's cache), not at the first frame: a
     program about to start processes that all drive roads (a test suite's workers, say) pays
-    for one compile instead of one each. (numba compiles a loop at its first call, for the
-    types it is called with: so a short run of a road, which calls each.)"""
-    from coursekit.deeptraffic.sim import Simulation  # (sim imports this module)
-
-    sim = Simulation(1, engine="compiled")
-    sim.reset([1], np.full((1, 2 * N_CARS), 0.5))
-    sim.run(lambda inputs: np.zeros(len(inputs), dtype=np.int64), 2)
+    for one compile instead of one each."""
+    _loops()
 
 
 _compiled = None  # (drive, plain_frames, place) entry points, once compiled
 _compiling = threading.Lock()  # (two threads starting at once compile once)
+
+
+# Signals held back while numba compiles: a KeyboardInterrupt or a timer's exception raised in
+# the middle of it can leave LLVM's state half made, and a later compile then crashes the
+# process ("double free or corruption"); held back, they arrive when it is done.
+_HELD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGALRM", "SIGPROF", "SIGVTALRM")
+                 if hasattr(signal, name)}
 
 
 def _loops():
@@ -420,7 +440,13 @@ def _loops():
     if _compiled is None:
         with _compiling:
             if _compiled is None:
-                _compiled = _compile()
+                hold = hasattr(signal, "pthread_sigmask")  # (not on Windows)
+                held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS) if hold else None
+                try:
+                    _compiled = _compile()
+                finally:
+                    if hold:
+                        signal.pthread_sigmask(signal.SIG_SETMASK, held)
     return _compiled
 
 

@@ -100,6 +100,12 @@ __all__ = [
 ENGINES = ("numpy", "compiled")
 
 
+# The state arrays the compiled engine reads and writes, and their dtypes (compiled._signatures):
+# another dtype or layout is replaced by a C-contiguous copy of this dtype.
+_COMPILED_STATE = tuple((name, np.int64 if name in ("lane", "v", "passed") else np.float64)
+                        for name in ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll",
+                                     "passed"))
+
 # Up to this many lane-change requests are checked car by car in Python, more in numpy.
 FEW_REQUESTS = 48
 
@@ -348,14 +354,14 @@ class Simulation:
     def _compiled_state(self) -> tuple:
         """The arguments of the compiled loops (``compiled._drive_loop``): the state arrays,
         each made C-contiguous first (someone may have replaced one with a view)."""
-        for name in ("x", "y", "lane", "tx", "a", "c", "speed", "v", "scroll", "passed"):
+        for name, dtype in _COMPILED_STATE:
             array = getattr(self, name)
-            if not array.flags.c_contiguous:
-                setattr(self, name, np.ascontiguousarray(array))
+            if not array.flags.c_contiguous or array.dtype != dtype:
+                setattr(self, name, np.ascontiguousarray(array, dtype=dtype))
         return (self.x, self.y, self.lane, self.tx, self.a, self.c, self.speed, self.v,
                 self.scroll, self.passed, self.map.codes.reshape(-1), self.map.values,
                 self._map_base, self.map.width, self.map.road_template, self.n_red,
-                self._changing, self.track_passed)
+                bool(self._changing), bool(self.track_passed))
 
     def _drive_compiled(self) -> None:
         """Steps 1-4 and ``speed = c*a`` in one compiled loop per road (``compiled.drive``)."""
@@ -371,8 +377,9 @@ class Simulation:
         if not self._ready:
             raise RuntimeError("call reset() before the first frame")
         for name in ("speed_sums", "score_sum"):
-            if not getattr(self, name).flags.c_contiguous:
-                setattr(self, name, np.ascontiguousarray(getattr(self, name)))
+            array = getattr(self, name)
+            if not array.flags.c_contiguous or array.dtype != np.float64:
+                setattr(self, name, np.ascontiguousarray(array, dtype=np.float64))
         done, status = compiled.plain_frames(frames, *self._compiled_state(), self.speed_sums,
                                              self.score_sum)
         self.frames_done += done
