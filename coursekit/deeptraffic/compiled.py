@@ -25,7 +25,7 @@ and each code's value per road; these loops write and read it as the numpy kerne
 steps outside them (the ego's second stamp, the learning inputs, the actions) read the same
 map whichever engine drove.
 
-numba is imported and the loops compiled at their first call: about 8 s of CPU, then cached
+numba is imported and the loops compiled at their first call: 8-14 s of CPU, then cached
 by numba next to this file (in ``~/.cache/numba`` when the package folder is read-only), so
 that a later process loads them in a fraction of a second, plus half a second to import numba.
 They are compiled again after a change to this file or to any constant they use (see
