@@ -255,7 +255,7 @@ def _exact_runs(policies, runs, frames, config, bar) -> np.ndarray:
 
     Returns the run scores, shape (len(policies), runs)."""
     if len(policies) > _PYTHON_CHAINS or default_engine() == "compiled":
-        return _exact_runs_numpy(policies, runs, frames, config, bar)
+        return _exact_runs_on_simulation(policies, runs, frames, config, bar)
     roads = [ExactRoad(config) for _ in policies]
     v = [loaded_game_v_state()] * len(policies)
     scores = np.empty((len(policies), runs))
@@ -274,7 +274,7 @@ def _exact_runs(policies, runs, frames, config, bar) -> np.ndarray:
     return scores
 
 
-def _exact_runs_numpy(policies, runs, frames, config, bar) -> np.ndarray:
+def _exact_runs_on_simulation(policies, runs, frames, config, bar) -> np.ndarray:
     """``_exact_runs`` on a ``Simulation``, one road per chain."""
     sim = Simulation(len(policies), config)
     policy = _OnePolicyPerRoad(policies)
