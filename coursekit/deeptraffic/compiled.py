@@ -385,13 +385,12 @@ def _compile():
         key  # noqa: B018
         return _place_loop(uniforms, lane, y)
 
-    entries = zip((drive_entry, frames_entry, place_entry), _signatures(numba))
+    entries = tuple(zip((drive_entry, frames_entry, place_entry), _signatures(numba)))
     try:
         return tuple(numba.njit([sig], error_model="numpy", nogil=True, cache=True)(f)
                      for f, sig in entries)
     except RuntimeError:  # nowhere to cache (the package folder and ~/.cache read-only)
-        return tuple(numba.njit([sig], error_model="numpy", nogil=True)(f) for f, sig in
-                     zip((drive_entry, frames_entry, place_entry), _signatures(numba)))
+        return tuple(numba.njit([sig], error_model="numpy", nogil=True)(f) for f, sig in entries)
 
 
 def drive(x, y, lane, tx, a, c, speed, v, scroll, passed, codes, values, base, width,

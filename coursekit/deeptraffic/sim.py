@@ -314,15 +314,18 @@ class Simulation:
                 left -= 1
 
     def _frames_to_decision(self) -> int:
-        """How many frames from now on are ones in which nobody decides (``frame``'s steps 5
-        and 8: the ego on G mod 30 == 0, extra red car i on G mod 30 == 3*i)."""
+        """How many frames from now on are ones in which nobody decides."""
         n = 0
-        while n < FRAMES_PER_DECISION:
-            phase = (self.frames_done + n) % FRAMES_PER_DECISION
-            if phase == 0 or (phase % 3 == 0 and phase // 3 < self.n_red):
-                break
+        while n < FRAMES_PER_DECISION and self._decider(self.frames_done + n) is None:
             n += 1
         return n
+
+    def _decider(self, frame: int) -> int | None:
+        """The red car that decides in frame G (``frame``'s steps 5 and 8: the ego on G mod 30
+        == 0, extra red car i on G mod 30 == 3*i), or None."""
+        phase = frame % FRAMES_PER_DECISION
+        car = phase // 3
+        return car if phase % 3 == 0 and car < self.n_red else None
 
     @property
     def decision_due(self) -> bool:
@@ -342,9 +345,8 @@ class Simulation:
         else:
             self._drive_numpy()
         # 5. Extra red car i decides on frames with G mod 30 == 3*i.
-        phase = self.frames_done % FRAMES_PER_DECISION
-        if policy is not None and phase and phase % 3 == 0 and phase // 3 < self.n_red:
-            car = phase // 3
+        car = self._decider(self.frames_done)
+        if policy is not None and car:  # (car 0, the ego, decides after step 7: in frame)
             inputs = self.learning_inputs(car)
             self.apply_actions(car, check_actions(policy(inputs), self.n_roads))
         # 7. The reward's speed sums (step 6, the ego's second stamp, is done where the map is
